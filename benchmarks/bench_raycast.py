@@ -1,0 +1,92 @@
+"""Ray casting: ns per ray of the JAX kernel and of the numpy exact-traversal reference.
+
+    python benchmarks/bench_raycast.py [--map MAP.yaml] [--rays 1000000] [--max-range 10]
+
+Default map: the Willow Garage map in ../shared/data/maps, else the built-in office map.
+Three query sets of about ``--rays`` rays each:
+  random-scan  random poses in free space, each with a full circle of beams (random yaw);
+  random-rays  every ray its own random pose and direction (one beam per pose);
+  grid-scan    a regular grid of poses over the free space, a full circle of beams each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _harness import SHARED, header, timed, timed_numpy  # noqa: E402
+from reference.raycast_ref import cast_rays_ref  # noqa: E402
+
+import ogm2pgbm_jax as og  # noqa: E402
+
+
+def query_sets(grid: og.OccupancyGrid, num_rays: int, rng: np.random.Generator):
+    free = np.argwhere(grid.free)
+    beams = 1000
+    num_poses = max(num_rays // beams, 1)
+
+    def random_poses(n: int) -> np.ndarray:
+        cells = free[rng.integers(0, len(free), n)]
+        xy = grid.cell_centers(cells[:, 0], cells[:, 1])
+        xy += rng.uniform(-0.5, 0.5, (n, 2)) * grid.resolution
+        return np.c_[xy, rng.uniform(-np.pi, np.pi, n)]
+
+    circle = np.linspace(-np.pi, np.pi, beams, endpoint=False)
+    stride = max(int(np.sqrt(len(free) / num_poses)), 1)
+    grid_cells = free[(free[:, 0] % stride == 0) & (free[:, 1] % stride == 0)][:num_poses]
+    grid_poses = np.c_[grid.cell_centers(grid_cells[:, 0], grid_cells[:, 1]), np.zeros(len(grid_cells))]
+    return {
+        "random-scan": (random_poses(num_poses), circle),
+        "random-rays": (random_poses(num_poses * beams), np.zeros(1)),
+        "grid-scan": (grid_poses, circle),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--map", type=Path, default=None)
+    ap.add_argument("--rays", type=int, default=1_000_000)
+    ap.add_argument("--max-range", type=float, default=10.0)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--skip-numpy", action="store_true")
+    args = ap.parse_args()
+
+    path = args.map or SHARED / "maps" / "willow_garage_2010" / "willow-2010-02-18-0.10.yaml"
+    if path.exists():
+        grid = og.load_map(path)
+        name = path.name
+    else:
+        grid = og.builtin_map()
+        name = "built-in office map"
+    header(f"bench_raycast: {name}, {grid.width} x {grid.height} cells @ {grid.resolution} m")
+    rcm = og.ray_cast_map(grid)
+    cast = jax.jit(og.cast_rays, static_argnames=("max_range",))
+    rng = np.random.default_rng(0)
+    print(f"{'query':<12} {'rays':>9} {'jit_s':>7} {'jax_ns/ray':>11} {'numpy_ns/ray':>13} {'ratio':>7}  agree")
+    for label, (poses, angles) in query_sets(grid, args.rays, rng).items():
+        poses_d = jax.numpy.asarray(poses, jax.numpy.float32)
+        angles_d = jax.numpy.asarray(angles, jax.numpy.float32)
+        n = poses.shape[0] * angles.shape[0]
+        first, med, ranges = timed(lambda: cast(rcm, poses_d, angles_d, args.max_range), args.repeats)
+        jax_ns = med / n * 1e9
+        if args.skip_numpy:
+            print(f"{label:<12} {n:>9} {first - med:>7.2f} {jax_ns:>11.1f} {'-':>13} {'-':>7}")
+            continue
+        np_s, (strict, _) = timed_numpy(
+            lambda: cast_rays_ref(grid.data, grid.resolution, grid.origin, poses, angles, args.max_range)
+        )
+        np_ns = np_s / n * 1e9
+        agree = np.mean(np.abs(np.asarray(ranges) - strict) <= grid.resolution * (1 + 1e-4))
+        print(
+            f"{label:<12} {n:>9} {first - med:>7.2f} {jax_ns:>11.1f} {np_ns:>13.1f} "
+            f"{np_ns / jax_ns:>6.1f}x  {agree:.5f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+"""ogm2pgbm_jax: BIM models -> occupancy grid maps -> pose-graph maps, and fast JAX
+localization in them.  This module only re-exports the public API."""
+
+from __future__ import annotations
+
+from .errors import MapError, Ogm2PgbmError, ParameterError
+from .maps import (
+    OccupancyGrid,
+    builtin_map,
+    distance_field,
+    grid_to_world,
+    load_map,
+    save_map,
+    world_to_grid,
+)
+from .sensors import RayCastMap, cast_rays, ray_cast_map
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "MapError",
+    "OccupancyGrid",
+    "Ogm2PgbmError",
+    "ParameterError",
+    "RayCastMap",
+    "__version__",
+    "builtin_map",
+    "cast_rays",
+    "distance_field",
+    "grid_to_world",
+    "load_map",
+    "ray_cast_map",
+    "save_map",
+    "world_to_grid",
+]

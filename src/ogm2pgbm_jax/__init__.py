@@ -13,6 +13,7 @@ from .maps import (
     save_map,
     world_to_grid,
 )
+from . import se2
 from .sensors import RayCastMap, cast_rays, ray_cast_map
 
 __version__ = "0.1.0"
@@ -31,5 +32,6 @@ __all__ = [
     "load_map",
     "ray_cast_map",
     "save_map",
+    "se2",
     "world_to_grid",
 ]

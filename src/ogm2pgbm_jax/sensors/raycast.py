@@ -121,36 +121,31 @@ class _Rays(NamedTuple):
     t_end: jax.Array
 
     def direction(self) -> tuple[jax.Array, jax.Array]:
+        # + 1e-30 keeps a component that cancels to exactly 0 (yaw = -beam angle) off zero,
+        # so 1/dx stays finite; it changes no other value.
         return (
-            _nonzero(self.cp * self.cb - self.sp * self.sb),
-            _nonzero(self.sp * self.cb + self.cp * self.sb),
+            self.cp * self.cb - self.sp * self.sb + 1e-30,
+            self.sp * self.cb + self.cp * self.sb + 1e-30,
         )
 
     def take(self, idx: jax.Array) -> _Rays:
-        """The rays ``idx`` of the flattened batch as flat arrays (index n: a ray that is done)."""
-        num_beams = self.cb.shape[-1] if self.cb.ndim else 1
-        row = idx // num_beams
-        col = idx - row * num_beams
+        """Rays ``idx`` of the flattened batch as flat arrays (index n: a ray that is done)."""
 
         def get(a, i):
             return a.reshape(-1).at[i].get(mode="fill", fill_value=0)
 
-        if self.cb.ndim:
-            dx, dy = self.direction()
-            cp = jnp.broadcast_to(dx, self.t_end.shape).reshape(-1).at[idx].get(mode="fill", fill_value=0)
-            sp = jnp.broadcast_to(dy, self.t_end.shape).reshape(-1).at[idx].get(mode="fill", fill_value=0)
+        dx, dy = self.direction()
+        shape = self.t_end.shape
+        if self.cb.ndim:  # top level: per-pose origins
+            row = idx // shape[-1]
             u, v = get(self.u, row), get(self.v, row)
         else:
-            cp, sp = get(self.cp, idx), get(self.sp, idx)
             u, v = get(self.u, idx), get(self.v, idx)
-        del col
         one = jnp.ones((), self.t_end.dtype)
-        return _Rays(u, v, cp, sp, one, 0 * one, get(self.t_end, idx))
-
-
-def _nonzero(x: jax.Array) -> jax.Array:
-    # Keep direction components off zero so 1/dx stays finite (1e-12: no visible change).
-    return jnp.where(jnp.abs(x) < 1e-12, jnp.where(x < 0, -1e-12, 1e-12), x)
+        return _Rays(
+            u, v, get(jnp.broadcast_to(dx, shape), idx), get(jnp.broadcast_to(dy, shape), idx),
+            one, 0 * one, get(self.t_end, idx),
+        )
 
 
 def _flat_index(wp: int, u: jax.Array, v: jax.Array) -> jax.Array:
@@ -160,35 +155,41 @@ def _flat_index(wp: int, u: jax.Array, v: jax.Array) -> jax.Array:
     return jnp.floor(v) * wp + jnp.floor(u)
 
 
-# --------------------------------------------------------------------------------------
-# Phase A: jumps only; state = t, the distance travelled (cells).
-# --------------------------------------------------------------------------------------
-def _phase_a_step(flat: jax.Array, wp: int, rays: _Rays, t: jax.Array) -> jax.Array:
-    dx, dy = rays.direction()
-    k = _flat_index(wp, rays.u + t * dx, rays.v + t * dy).astype(jnp.int32)
-    f = flat.at[k].get(mode="clip")
-    return jnp.where((f >= _PARK) & (t < rays.t_end), t + f, t)
+class _Marcher(NamedTuple):
+    """The two kinds of step on one field, and the conversions between their states.
 
+    Phase A: state t, the distance travelled (cells); it only jumps, and parks a ray whose
+    cell has a clearance below half a cell.  Phase B: state k, the flat padded cell index,
+    held exactly in a float32; the distance is re-derived as where the ray entered cell k,
+    so each step has a single output.  It jumps where the clearance allows and otherwise
+    walks cell by cell.
+    """
 
-# --------------------------------------------------------------------------------------
-# Phase B: jumps + exact traversal.  The state is only the flat padded cell index k (held
-# exactly in a float32); the distance travelled is re-derived as the distance at which the
-# ray entered that cell, so every step has a single output.
-# --------------------------------------------------------------------------------------
-class _PhaseB(NamedTuple):
     flat: jax.Array
     wp: int
     past_end: float
+    large: bool  # more than 2**22 padded cells: row = k // wp needs an exact correction
+
+    # --- phase A -------------------------------------------------------------------------
+    def step_a(self, rays: _Rays, t: jax.Array) -> jax.Array:
+        dx, dy = rays.direction()
+        k = _flat_index(self.wp, rays.u + t * dx, rays.v + t * dy).astype(jnp.int32)
+        f = self.flat.at[k].get(mode="clip")
+        return jnp.where((f >= _PARK) & (t < rays.t_end), t + f, t)
+
+    # --- phase B -------------------------------------------------------------------------
+    def value(self, k: jax.Array) -> jax.Array:
+        return self.flat.at[k.astype(jnp.int32)].get(mode="clip")
 
     def cell(self, rays: _Rays, k: jax.Array):
-        """Entry distance of the ray into cell k, and its exits along x and y."""
+        """Entry distance of the ray into cell k, its exits along x and y, and 1/dx, 1/dy."""
         wp = self.wp
         dx, dy = rays.direction()
         inv_dx, inv_dy = 1.0 / dx, 1.0 / dy
         row = jnp.floor((k + 0.5) * np.float32(1.0 / wp))
-        # Rounding of the product may put row off by one on large maps: correct it exactly.
-        rest = k - row * wp
-        row = row + (rest >= wp).astype(k.dtype) - (rest < 0).astype(k.dtype)
+        if self.large:  # rounding of the product may put row off by one: correct it
+            rest = k - row * wp
+            row = row + (rest >= wp).astype(k.dtype) - (rest < 0).astype(k.dtype)
         col = k - row * wp
         # The ray enters column col at its near edge, col + [dx < 0], and leaves it at the far
         # edge one cell later; (col - u) is a difference of nearby numbers, exact in float32.
@@ -198,10 +199,7 @@ class _PhaseB(NamedTuple):
         t = jnp.maximum(jnp.maximum(tx_in, ty_in), 0.0)
         return t, tx_in + jnp.abs(inv_dx), ty_in + jnp.abs(inv_dy), dx, dy
 
-    def value(self, k: jax.Array) -> jax.Array:
-        return self.flat.at[k.astype(jnp.int32)].get(mode="clip")
-
-    def step(self, rays: _Rays, k: jax.Array) -> jax.Array:
+    def step_b(self, rays: _Rays, k: jax.Array) -> jax.Array:
         f = self.value(k)
         t, tx, ty, dx, dy = self.cell(rays, k)
         # Jump from the cell's entry point when the clearance reaches past the cell's exit,
@@ -213,9 +211,30 @@ class _PhaseB(NamedTuple):
         jump = t_jump > jnp.minimum(tx, ty) + 1e-3
         k_jump = _flat_index(self.wp, rays.u + t_jump * dx, rays.v + t_jump * dy)
         k_jump = jnp.where(t_jump < rays.t_end, k_jump, self.past_end)
-        k_cell = k + jnp.where(tx < ty, jnp.sign(dx), jnp.where(dy > 0, 1.0, -1.0) * self.wp)
+        k_cell = k + jnp.where(tx < ty, jnp.where(dx > 0, 1.0, -1.0), jnp.where(dy > 0, 1.0, -1.0) * self.wp)
         live = (f >= 0) & (t < rays.t_end)
         return jnp.where(live, jnp.where(jump, k_jump, k_cell), k)
+
+    # --- conversions ---------------------------------------------------------------------
+    def to_cell(self, rays: _Rays, t: jax.Array) -> jax.Array:
+        """Phase A -> B: the cell at distance t (the past-end row once t >= t_end)."""
+        dx, dy = rays.direction()
+        k = _flat_index(self.wp, rays.u + t * dx, rays.v + t * dy)
+        return jnp.where(t < rays.t_end, k, self.past_end)
+
+    def to_distance(self, rays: _Rays, k: jax.Array) -> jax.Array:
+        """Phase B -> A: just past the entry into cell k (t_end for a ray past its end)."""
+        t = self.cell(rays, k)[0] + 1e-4
+        return jnp.where(k == self.past_end, rays.t_end, t)
+
+    def round(self, rays: _Rays, k: jax.Array, steps_a: int, steps_b: int) -> jax.Array:
+        """Cheap jumps for the rays in the open, then exact steps; rays that hit stay put."""
+        if steps_a:
+            hit = self.value(k) == _OBSTACLE
+            t = self.to_distance(rays, k)
+            t = jax.lax.fori_loop(0, steps_a, lambda _, x: self.step_a(rays, x), t, )
+            k = jnp.where(hit, k, self.to_cell(rays, t))
+        return jax.lax.fori_loop(0, steps_b, lambda _, x: self.step_b(rays, x), k, unroll=True)
 
     def done(self, rays: _Rays, k: jax.Array) -> jax.Array:
         return (self.value(k) < 0) | (self.cell(rays, k)[0] >= rays.t_end)
@@ -224,62 +243,62 @@ class _PhaseB(NamedTuple):
         t = self.cell(rays, k)[0]
         return jnp.where((self.value(k) == _OBSTACLE) & (t <= rays.t_end), t, jnp.inf)
 
-    def start(self, rays: _Rays, t: jax.Array) -> jax.Array:
-        """Cell index of phase A's end point t (the past-end row once t >= t_end)."""
-        dx, dy = rays.direction()
-        k = _flat_index(self.wp, rays.u + t * dx, rays.v + t * dy)
-        return jnp.where(t < rays.t_end, k, self.past_end)
+    # --- the cascade ---------------------------------------------------------------------
+    def cascade(self, rays: _Rays, k: jax.Array, rounds, sub_rounds, shrink: int, max_rounds: int):
+        """Rounds until every ray is done; returns the final cell indices (shape of k).
+
+        The rounds ``rounds`` run on all rays; then, while more than ``1 / shrink`` of them
+        are left, ``sub_rounds[-1]`` repeats; the rest are compacted into arrays of that size
+        and handed to the next level (which runs ``sub_rounds``), whose result is scattered
+        back.  Every ray is compacted at most once per level and no level waits for the
+        slowest ray of a larger one.  The last level repeats its last round until done
+        (``max_rounds`` is a guard that no ray reaches).  Shapes are static.
+        """
+        for steps_a, steps_b in rounds:
+            k = self.round(rays, k, steps_a, steps_b)
+        last = sub_rounds[-1]
+
+        def remaining(kk):
+            return jnp.sum(~self.done(rays, kk))
+
+        n = k.size
+        capacity = n // shrink
+        limit = capacity if capacity >= 256 else 0
+
+        def cond(carry):
+            i, kk = carry
+            return (i < max_rounds) & (remaining(kk) > limit)
+
+        def body(carry):
+            i, kk = carry
+            return i + 1, self.round(rays, kk, *last)
+
+        k = jax.lax.while_loop(cond, body, (0, k))[1]
+        if not limit:
+            return k
+        (idx,) = jnp.nonzero(~self.done(rays, k).reshape(-1), size=capacity, fill_value=n)
+        sub_k = k.reshape(-1).at[idx].get(mode="fill", fill_value=0)
+        sub_k = self.cascade(rays.take(idx), sub_k, sub_rounds, sub_rounds, shrink, max_rounds)
+        return k.reshape(-1).at[idx].set(sub_k, mode="drop").reshape(k.shape)
 
 
-# --------------------------------------------------------------------------------------
-# The cascade: a fixed number of steps for everyone, then only the stragglers.
-# --------------------------------------------------------------------------------------
-def _cascade(pb: _PhaseB, rays: _Rays, k: jax.Array, schedule: tuple[int, ...], shrink: int,
-             max_steps: int) -> jax.Array:
-    """Phase B steps until every ray is done; returns the final cell indices (shape of k).
+def _sines(yaw: jax.Array, angles: jax.Array):
+    """cos / sin of the pose yaws (P, 1) and the beam angles (1, B), computed once.
 
-    A level runs ``schedule[0]`` steps on all its rays and keeps stepping, ``schedule[0]`` at
-    a time, until at most ``1 / shrink`` of them are left; those are compacted into arrays of
-    that size and handed to the next level (``schedule[1:]``), whose result is scattered
-    back.  Every ray is thus compacted at most once per level and no level waits for the
-    slowest ray of a larger one.  The last level loops until done (``max_steps`` is a guard
-    that no ray reaches: a ray crosses a map in far fewer).  Shapes are static.
+    Left alone, XLA fuses the cosines into their per-ray consumers and evaluates four
+    transcendentals per ray; the barrier on one stacked array keeps them per pose / beam.
     """
-    num_steps = schedule[0]
+    p = yaw.shape[0]
+    both = jnp.concatenate([yaw, angles])
+    cs = jax.lax.optimization_barrier(jnp.stack([jnp.cos(both), jnp.sin(both)]))
+    return cs[0, :p, None], cs[1, :p, None], cs[0, None, p:], cs[1, None, p:]
 
-    def steps(kk):
-        return jax.lax.fori_loop(0, num_steps, lambda _, x: pb.step(rays, x), kk)
 
-    def remaining(kk):
-        return jnp.sum(~pb.done(rays, kk))
-
-    n = k.size
-    capacity = n // shrink
-    if len(schedule) == 1 or capacity < 256:
-        def cond_last(carry):
-            i, kk = carry
-            return (i < max_steps) & (remaining(kk) > 0)
-
-        def body_last(carry):
-            i, kk = carry
-            return i + num_steps, steps(kk)
-
-        return jax.lax.while_loop(cond_last, body_last, (0, k))[1]
-
-    def cond(carry):
-        i, kk = carry
-        return (i < max_steps) & (remaining(kk) > capacity)
-
-    def body(carry):
-        i, kk = carry
-        return i + num_steps, steps(kk)
-
-    k = jax.lax.while_loop(cond, body, (num_steps, steps(k)))[1]
-    (idx,) = jnp.nonzero(~pb.done(rays, k).reshape(-1), size=capacity, fill_value=n)
-    sub_rays = rays.take(idx)
-    sub_k = k.reshape(-1).at[idx].get(mode="fill", fill_value=0)
-    sub_k = _cascade(pb, sub_rays, sub_k, schedule[1:], shrink, max_steps)
-    return k.reshape(-1).at[idx].set(sub_k, mode="drop").reshape(k.shape)
+# Steps (phase A, phase B) per round: on all rays, and on each level of stragglers.
+# (Tuned on the Willow Garage map; B steps are unrolled, A steps are not: XLA duplicates the
+# chain of an unrolled A loop into every gather.)
+_ROUNDS = ((10, 3), (6, 3))
+_SUB_ROUNDS = ((6, 3),)
 
 
 def cast_rays(
@@ -289,8 +308,8 @@ def cast_rays(
     max_range: float,
     unknown: str = "pass",
     *,
-    steps_a: int = 10,
-    schedule_b: tuple[int, ...] = (4, 6, 8, 8),
+    rounds: tuple[tuple[int, int], ...] = _ROUNDS,
+    sub_rounds: tuple[tuple[int, int], ...] = _SUB_ROUNDS,
     shrink: int = 4,
 ) -> jax.Array:
     """Ranges of the beams ``angles`` cast from every pose.
@@ -302,8 +321,8 @@ def cast_rays(
         angles: (B,) beam angles in the sensor frame, radians.
         max_range: metres; returned where no stopping cell lies within it.
         unknown: ``"pass"`` or ``"stop"`` (only used when ``grid`` is an OccupancyGrid).
-        steps_a, schedule_b, shrink: steps of phase A, steps of phase B per compaction level
-            and the compaction factor (tuning only: results do not depend on them).
+        rounds, sub_rounds, shrink: the step schedule (tuning only: results do not depend
+            on it).
 
     Returns:
         (..., B) float32 ranges in metres: the distance from the pose to the boundary of the
@@ -327,36 +346,41 @@ def cast_rays(
 
     h, w = rcm.height, rcm.width
     u, v, yaw = world_to_grid(flat_poses[:, :2], rcm.origin, rcm.resolution, flat_poses[:, 2])
-    finite = (jnp.isfinite(u) & jnp.isfinite(v) & jnp.isfinite(yaw))[:, None]
-    u = jnp.where(finite[:, 0], u, 0.0)[:, None]
-    v = jnp.where(finite[:, 0], v, 0.0)[:, None]
-    yaw = jnp.where(finite[:, 0], yaw, 0.0)[:, None]
-    rays = _Rays(
-        u + 1.0, v + 1.0, jnp.cos(yaw), jnp.sin(yaw),
-        jnp.cos(angles)[None, :], jnp.sin(angles)[None, :], jnp.zeros((), jnp.float32),
-    )
-    # Clip each ray to the map rectangle [0, w] x [0, h] (slab test).
+    finite = jnp.isfinite(u) & jnp.isfinite(v) & jnp.isfinite(yaw)
+    u = jnp.where(finite, u, 0.0)[:, None]
+    v = jnp.where(finite, v, 0.0)[:, None]
+    yaw = jnp.where(finite, yaw, 0.0)[:, None]
+    cp, sp, cb, sb = _sines(yaw[:, 0], angles)
+    rays = _Rays(u + 1.0, v + 1.0, cp, sp, cb, sb, jnp.zeros((), jnp.float32))
+    # Where each ray leaves the map rectangle [0, w] x [0, h]; the end stops 1e-3 cells short
+    # of it, so that a ray's last cell is in the map or its frame, never beyond.
     dx, dy = rays.direction()
-    ax, bx = -u / dx, (w - u) / dx
-    ay, by = -v / dy, (h - v) / dy
-    t_in = jnp.maximum(jnp.maximum(jnp.minimum(ax, bx), jnp.minimum(ay, by)), 0.0)
-    t_out = jnp.minimum(jnp.maximum(ax, bx), jnp.maximum(ay, by))
+    t_out = jnp.minimum(((dx > 0) * w - u) / dx, ((dy > 0) * h - v) / dy)
     max_cells = jnp.asarray(max_range, jnp.float32) / rcm.resolution
-    # The end stops 1e-3 cells short of the map's far edge, so that a ray's last cell is in
-    # the map or its frame, never beyond.  A ray that starts outside the map starts at its
-    # entry point; one that never meets it, or has no finite pose, is done at once.
-    t_end = jnp.where(finite, jnp.minimum(t_out - 1e-3, max_cells), 0.0)
+    t_end = jnp.where(finite[:, None], jnp.minimum(t_out - 1e-3, max_cells), 0.0)
     rays = rays._replace(t_end=t_end)
-    t = jnp.minimum(t_in, t_end)
 
-    # Phase A for everyone, then phase B with compaction of the stragglers.
-    flat = rcm.field.reshape(-1)
-    wp = rcm.field.shape[1]
-    t = jax.lax.fori_loop(0, steps_a, lambda _, x: _phase_a_step(flat, wp, rays, x), t)
-    pb = _PhaseB(flat, wp, float((rcm.field.shape[0] - 1) * wp))
-    max_steps = 2 * (rcm.field.shape[0] + rcm.field.shape[1]) + 64
-    k = _cascade(pb, rays, pb.start(rays, t), schedule_b, shrink, max_steps)
-    t_hit = pb.hit_distance(rays, k)
+    def entry_distance():
+        # Rays from poses outside the map start where they enter it (or past their end).
+        t_in = jnp.maximum(
+            jnp.minimum(-u / dx, (w - u) / dx), jnp.minimum(-v / dy, (h - v) / dy)
+        )
+        return jnp.minimum(jnp.maximum(t_in, 0.0), t_end)
+
+    inside = (u >= 0) & (u <= w) & (v >= 0) & (v <= h)
+    t = jax.lax.cond(jnp.all(inside), lambda: jnp.zeros_like(t_end), entry_distance)
+
+    field = rcm.field
+    wp = field.shape[1]
+    marcher = _Marcher(field.reshape(-1), wp, float((field.shape[0] - 1) * wp), field.size > (1 << 22))
+    # Phase A first for everyone, then alternating rounds with compaction of stragglers.
+    first_a, first_b = rounds[0]
+    t = jax.lax.fori_loop(0, first_a, lambda _, x: marcher.step_a(rays, x), t, )
+    k = marcher.to_cell(rays, t)
+    k = jax.lax.fori_loop(0, first_b, lambda _, x: marcher.step_b(rays, x), k, unroll=True)
+    max_rounds = 2 * (field.shape[0] + field.shape[1]) + 64
+    k = marcher.cascade(rays, k, rounds[1:], sub_rounds, shrink, max_rounds)
+    t_hit = marcher.hit_distance(rays, k)
     ranges = jnp.where(t_hit <= t_end, t_hit * rcm.resolution, max_range)
-    ranges = jnp.where(finite, ranges, jnp.nan)
+    ranges = jnp.where(finite[:, None], ranges, jnp.nan)
     return ranges.astype(jnp.float32).reshape(*batch, num_beams)

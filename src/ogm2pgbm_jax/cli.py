@@ -1,0 +1,298 @@
+"""The ``ogm2pgbm-jax`` command: parse -> library call -> files.
+
+Every subcommand is a thin layer over a library function.  Errors a user can fix
+(:class:`~ogm2pgbm_jax.errors.Ogm2PgbmError`) print one line and exit 1, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .errors import Ogm2PgbmError, ParameterError
+
+
+# --------------------------------------------------------------------------------------
+# map-info
+# --------------------------------------------------------------------------------------
+def map_info(grid) -> dict[str, Any]:
+    """Summary of an :class:`OccupancyGrid`: sizes, origin, cell counts, free-space bounds.
+
+    Counts follow map_server's values: free = 0, occupied = 100, unknown = -1; ``other``
+    counts the intermediate values of a scale-mode map.
+    """
+    from .maps.grid import grid_to_world
+
+    data = grid.data
+    free = data == 0
+    counts = {
+        "free": int(free.sum()),
+        "occupied": int((data == 100).sum()),
+        "unknown": int((data == -1).sum()),
+    }
+    counts["other"] = int(data.size - sum(counts.values()))
+    info: dict[str, Any] = {
+        "width_cells": grid.width,
+        "height_cells": grid.height,
+        "width_m": grid.width * grid.resolution,
+        "height_m": grid.height * grid.resolution,
+        "resolution": grid.resolution,
+        "origin": list(grid.origin),
+        "cells": counts,
+        "free_bbox_cells": None,
+        "free_bbox_m": None,
+    }
+    if counts["free"]:
+        rows, cols = np.nonzero(free)
+        info["free_bbox_cells"] = {
+            "row_min": int(rows.min()), "row_max": int(rows.max()),
+            "col_min": int(cols.min()), "col_max": int(cols.max()),
+        }
+        # Exact world bounds of the free cells' squares (all four corners; the origin yaw
+        # may rotate the grid against the world axes).
+        corners = np.concatenate(
+            [np.stack([cols + dc, rows + dr], -1) for dc in (0, 1) for dr in (0, 1)]
+        ).astype(np.float64)
+        xy = grid_to_world(corners, np.asarray(grid.origin), grid.resolution)
+        info["free_bbox_m"] = {
+            "x_min": float(xy[:, 0].min()), "x_max": float(xy[:, 0].max()),
+            "y_min": float(xy[:, 1].min()), "y_max": float(xy[:, 1].max()),
+        }
+    return info
+
+
+def _cmd_map_info(args: argparse.Namespace) -> int:
+    from .maps.io import load_map
+
+    info = map_info(load_map(args.map))
+    info["map"] = str(args.map)
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    c = info["cells"]
+    print(f"map         {args.map}")
+    print(
+        f"size        {info['width_cells']} x {info['height_cells']} cells = "
+        f"{info['width_m']:.3f} x {info['height_m']:.3f} m"
+    )
+    print(f"resolution  {info['resolution']:g} m/cell")
+    x, y, yaw = info["origin"]
+    print(f"origin      x {x:g} m, y {y:g} m, yaw {yaw:g} rad")
+    print(
+        f"cells       free {c['free']}, occupied {c['occupied']}, unknown {c['unknown']}"
+        + (f", other {c['other']}" if c["other"] else "")
+    )
+    if info["free_bbox_m"]:
+        b, bc = info["free_bbox_m"], info["free_bbox_cells"]
+        print(
+            f"free space  x {b['x_min']:.3f} .. {b['x_max']:.3f} m, y {b['y_min']:.3f} .. "
+            f"{b['y_max']:.3f} m (rows {bc['row_min']}..{bc['row_max']}, "
+            f"cols {bc['col_min']}..{bc['col_max']})"
+        )
+    else:
+        print("free space  none")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# demo: the most complete pipeline that exists so far
+# --------------------------------------------------------------------------------------
+def _progress(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run_demo(
+    out_dir: Path,
+    map_path: Path | None = None,
+    num_poses: int = 200,
+    num_beams: int = 1081,
+    fov_deg: float = 270.0,
+    max_range: float = 10.0,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Map -> ROS files -> distance field -> simulated LiDAR scans (JAX) -> preview.
+
+    Writes ``map.pgm`` / ``map.yaml``, ``scans.npz`` (poses, angles, ranges),
+    ``summary.json`` and ``preview.png`` into ``out_dir``.
+    """
+    import jax
+
+    from . import sensors
+    from .maps import builtin_map, distance_field, load_map, save_map
+    from ._fileio import atomic_write, write_text_atomic
+
+    if num_poses < 1 or num_beams < 1:
+        raise ParameterError("--poses and --beams must be at least 1")
+    if not max_range > 0 or not 0 < fov_deg <= 360:
+        raise ParameterError("--max-range must be > 0 m and --fov in (0, 360] degrees")
+    grid = load_map(map_path) if map_path else builtin_map()
+    name = str(map_path) if map_path else "built-in office map"
+    _progress(f"[1/4] map: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_map(grid, out_dir / "map.yaml")
+
+    _progress("[2/4] distance field")
+    dist = distance_field(grid, max_dist=2.0)
+
+    _progress(f"[3/4] ray casting {num_poses} scans x {num_beams} beams")
+    rng = np.random.default_rng(seed)
+    free = np.argwhere(grid.free & (dist > 0.3))
+    if len(free) == 0:
+        raise ParameterError(f"{name}: no free cell 0.3 m away from obstacles to place a robot")
+    cells = free[rng.integers(0, len(free), num_poses)]
+    poses = np.c_[grid.cell_centers(cells[:, 0], cells[:, 1]), rng.uniform(-np.pi, np.pi, num_poses)]
+    half = np.deg2rad(fov_deg) / 2
+    angles = np.linspace(-half, half, num_beams, endpoint=fov_deg < 360)
+    rcm = sensors.ray_cast_map(grid)
+    cast = jax.jit(sensors.cast_rays, static_argnames=("max_range",))
+    t0 = time.perf_counter()
+    ranges = np.asarray(jax.block_until_ready(cast(rcm, poses, angles, max_range)))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(cast(rcm, poses, angles, max_range))
+    again = time.perf_counter() - t0
+    with atomic_write(out_dir / "scans.npz") as f:
+        np.savez_compressed(f, poses=poses, angles=angles, ranges=ranges)
+
+    _progress("[4/4] preview")
+    _preview(grid, poses, angles, ranges, max_range, out_dir / "preview.png")
+    summary = {
+        "version": __version__,
+        "map": name,
+        "size_cells": [grid.width, grid.height],
+        "resolution": grid.resolution,
+        "num_scans": num_poses,
+        "num_beams": num_beams,
+        "max_range_m": max_range,
+        "mean_range_m": float(ranges.mean()),
+        "fraction_max_range": float((ranges >= max_range).mean()),
+        "raycast_first_call_s": first,
+        "raycast_s": again,
+        "ns_per_ray": again / ranges.size * 1e9,
+        "device": str(jax.devices()[0]),
+        "files": ["map.yaml", "map.pgm", "scans.npz", "summary.json", "preview.png"],
+    }
+    write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _preview(grid, poses, angles, ranges, max_range, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._fileio import atomic_write
+    from .maps.grid import grid_to_world
+
+    img = np.full(grid.shape, 0.5)
+    img[grid.free] = 1.0
+    img[grid.occupied] = 0.0
+    corners = grid_to_world(
+        np.array([[0.0, 0.0], [grid.width, grid.height]]), np.asarray(grid.origin), grid.resolution
+    )
+    fig, ax = plt.subplots(figsize=(9, 9 * grid.height / max(grid.width, 1) + 0.5))
+    ax.imshow(
+        img, cmap="gray", origin="lower", vmin=0, vmax=1,
+        extent=(corners[0, 0], corners[1, 0], corners[0, 1], corners[1, 1]),
+    )
+    for i in range(min(3, len(poses))):
+        x, y, yaw = poses[i]
+        hit = ranges[i] < max_range
+        ends = np.stack([x + ranges[i] * np.cos(yaw + angles), y + ranges[i] * np.sin(yaw + angles)], -1)
+        ax.plot([x] * 2, [y] * 2, "o", color=f"C{i}", ms=6)
+        ax.scatter(ends[hit, 0], ends[hit, 1], s=2, color=f"C{i}", label=f"scan {i}: {hit.sum()} hits")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("simulated LiDAR scans (JAX ray casting)")
+    ax.legend(loc="upper right", fontsize=8)
+    with atomic_write(path) as f:
+        fig.savefig(f, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    summary = run_demo(
+        Path(args.output), args.map, args.poses, args.beams, args.fov, args.max_range, args.seed
+    )
+    print(
+        f"wrote {args.output}/: {', '.join(summary['files'])}\n"
+        f"{summary['num_scans']} scans x {summary['num_beams']} beams, mean range "
+        f"{summary['mean_range_m']:.2f} m, {summary['ns_per_ray']:.1f} ns per ray after JIT "
+        f"on {summary['device']}"
+    )
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ogm2pgbm-jax",
+        description=(
+            "BIM models -> occupancy grid maps -> pose-graph maps, and fast 2D LiDAR "
+            "localization in JAX. Units: metres, radians unless an option says degrees."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser(
+        "map-info",
+        help="summarize a ROS map (YAML + image)",
+        description=(
+            "Load a ROS map_server map (YAML + PGM/PNG) with map_server's rules and print its "
+            "size in cells and metres, resolution (m/cell), origin (x m, y m, yaw rad), the "
+            "counts of free (0) / occupied (100) / unknown (-1) cells and the bounding box of "
+            "the free space in cells and in metres."
+        ),
+    )
+    p.add_argument("map", type=Path, metavar="MAP.yaml", help="map_server YAML file")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(func=_cmd_map_info)
+
+    p = sub.add_parser(
+        "demo",
+        help="run the current pipeline on the built-in map (or yours)",
+        description=(
+            "The most complete pipeline so far: load a map (default: the built-in office map), "
+            "write it as map.yaml + map.pgm, compute its distance field, simulate LiDAR scans "
+            "at random free poses with the JAX ray caster, and write scans.npz, summary.json "
+            "and preview.png to OUTDIR."
+        ),
+    )
+    p.add_argument("-o", "--output", default="demo_out", metavar="OUTDIR",
+                   help="output folder (default: demo_out)")
+    p.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
+                   help="a map_server YAML instead of the built-in map")
+    p.add_argument("--poses", type=int, default=200, help="number of scans (default 200)")
+    p.add_argument("--beams", type=int, default=1081,
+                   help="beams per scan (default 1081, the Hokuyo UST-10LX)")
+    p.add_argument("--fov", type=float, default=270.0, help="field of view in degrees (default 270)")
+    p.add_argument("--max-range", type=float, default=10.0, help="max range in metres (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="random seed for the poses (default 0)")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except Ogm2PgbmError as exc:
+        print(f"ogm2pgbm-jax: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("ogm2pgbm-jax: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -18,21 +18,22 @@ def world_to_grid_ref(xy, origin, resolution):
     return (c * dx + s * dy) / resolution, (-s * dx + c * dy) / resolution
 
 
-def traverse(stop, u0, v0, theta, max_cells, chord_eps=1e-3):
+def traverse(stop, u0, v0, theta, max_cells, shrink=1e-3):
     """Distance in cells from (u0, v0) along theta to the first stopping cell, else inf.
 
     Args:
         stop: (H, W) bool, True where rays stop.
         u0, v0, theta: (N,) ray origins in grid coordinates and directions in the grid frame.
         max_cells: float, rays end there.
-        chord_eps: cells; see Returns.
+        shrink: cells; see Returns.
 
     Returns:
         ``(strict, robust)``, each (N,): ``strict`` is the entry distance of the first
-        stopping cell the ray touches; ``robust`` that of the first stopping cell the ray
-        crosses over a length of at least ``chord_eps`` (a ray that only grazes a corner by
-        less does not count).  A float32 caster may differ from ``strict`` at such grazing
-        corners, but it must never go beyond ``robust``.
+        stopping cell the ray touches; ``robust`` is where the ray enters the first stopping
+        cell *shrunk by* ``shrink`` on every side.  A float32 caster sees the ray displaced by
+        float rounding (~1e-5 cells), so it may disagree with ``strict`` where a ray only grazes
+        a cell; but it must never report a range beyond ``robust``: that would mean passing
+        through the inside of an obstacle cell.
     """
     h, w = stop.shape
     u0 = np.asarray(u0, np.float64)
@@ -69,12 +70,25 @@ def traverse(stop, u0, v0, theta, max_cells, chord_eps=1e-3):
             tx = np.where(dx[idx] != 0, (bx - u0[idx]) * inv_dx[idx], np.inf)
             ty = np.where(dy[idx] != 0, (by - v0[idx]) * inv_dy[idx], np.inf)
         t_next = np.minimum(tx, ty)
-        chord = np.minimum(t_next, t_end[idx]) - t[idx]
         hit = stop[iy[idx], ix[idx]]
         first = hit & ~np.isfinite(strict[idx])
         strict[idx[first]] = t[idx[first]]
-        solid = hit & (chord >= chord_eps)
-        robust[idx[solid]] = t[idx[solid]]
+        # Slab test of the ray against the cell shrunk by `shrink`.
+        with np.errstate(invalid="ignore"):
+            xa = (ix[idx] + shrink - u0[idx]) * inv_dx[idx]
+            xb = (ix[idx] + 1 - shrink - u0[idx]) * inv_dx[idx]
+            ya = (iy[idx] + shrink - v0[idx]) * inv_dy[idx]
+            yb = (iy[idx] + 1 - shrink - v0[idx]) * inv_dy[idx]
+            inside_x = (u0[idx] > ix[idx] + shrink) & (u0[idx] < ix[idx] + 1 - shrink)
+            inside_y = (v0[idx] > iy[idx] + shrink) & (v0[idx] < iy[idx] + 1 - shrink)
+            lo_x = np.where(dx[idx] == 0, np.where(inside_x, -np.inf, np.inf), np.minimum(xa, xb))
+            hi_x = np.where(dx[idx] == 0, np.where(inside_x, np.inf, -np.inf), np.maximum(xa, xb))
+            lo_y = np.where(dy[idx] == 0, np.where(inside_y, -np.inf, np.inf), np.minimum(ya, yb))
+            hi_y = np.where(dy[idx] == 0, np.where(inside_y, np.inf, -np.inf), np.maximum(ya, yb))
+        s_in = np.maximum(np.maximum(lo_x, lo_y), t[idx])
+        s_out = np.minimum(np.minimum(hi_x, hi_y), t_end[idx])
+        solid = hit & (s_out > s_in)
+        robust[idx[solid]] = s_in[solid]
         keep = ~solid
         idx, tx, ty, t_next = idx[keep], tx[keep], ty[keep], t_next[keep]
         step_x = tx < ty

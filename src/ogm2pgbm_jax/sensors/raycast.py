@@ -112,6 +112,12 @@ def ray_cast_map(grid: OccupancyGrid, unknown: str = "pass") -> RayCastMap:
 # step, where they cost a few multiplies instead of memory traffic.
 # --------------------------------------------------------------------------------------
 class _Rays(NamedTuple):
+    # The origin is (cu + u, cv + v): integer cell coordinates cu, cv and a fraction u, v in
+    # [0, 1).  Distances to cell faces are then computed from small numbers, which keeps
+    # float32 exact where a face is nearly parallel to the ray (an error in u becomes an
+    # error of u / dx in distance).
+    cu: jax.Array
+    cv: jax.Array
     u: jax.Array
     v: jax.Array
     cp: jax.Array
@@ -138,21 +144,22 @@ class _Rays(NamedTuple):
         shape = self.t_end.shape
         if self.cb.ndim:  # top level: per-pose origins
             row = idx // shape[-1]
-            u, v = get(self.u, row), get(self.v, row)
+            sel = row
         else:
-            u, v = get(self.u, idx), get(self.v, idx)
+            sel = idx
+        cu, cv, u, v = (get(a, sel) for a in (self.cu, self.cv, self.u, self.v))
         one = jnp.ones((), self.t_end.dtype)
         return _Rays(
-            u, v, get(jnp.broadcast_to(dx, shape), idx), get(jnp.broadcast_to(dy, shape), idx),
+            cu, cv, u, v, get(jnp.broadcast_to(dx, shape), idx), get(jnp.broadcast_to(dy, shape), idx),
             one, 0 * one, get(self.t_end, idx),
         )
 
 
-def _flat_index(wp: int, u: jax.Array, v: jax.Array) -> jax.Array:
-    """Flat index (as float32) of the padded cell holding (u, v)."""
+def _flat_index(wp: int, rays: _Rays, t: jax.Array, dx: jax.Array, dy: jax.Array) -> jax.Array:
+    """Flat index (as float32) of the padded cell at distance t along the rays."""
     # Positions off the padded grid give a wrong but in-range cell through the clipping
     # gather; they only occur past a ray's end, where the cell no longer matters.
-    return jnp.floor(v) * wp + jnp.floor(u)
+    return (rays.cv + jnp.floor(rays.v + t * dy)) * wp + rays.cu + jnp.floor(rays.u + t * dx)
 
 
 class _Marcher(NamedTuple):
@@ -173,7 +180,7 @@ class _Marcher(NamedTuple):
     # --- phase A -------------------------------------------------------------------------
     def step_a(self, rays: _Rays, t: jax.Array) -> jax.Array:
         dx, dy = rays.direction()
-        k = _flat_index(self.wp, rays.u + t * dx, rays.v + t * dy).astype(jnp.int32)
+        k = _flat_index(self.wp, rays, t, dx, dy).astype(jnp.int32)
         f = self.flat.at[k].get(mode="clip")
         return jnp.where((f >= _PARK) & (t < rays.t_end), t + f, t)
 
@@ -192,9 +199,9 @@ class _Marcher(NamedTuple):
             row = row + (rest >= wp).astype(k.dtype) - (rest < 0).astype(k.dtype)
         col = k - row * wp
         # The ray enters column col at its near edge, col + [dx < 0], and leaves it at the far
-        # edge one cell later; (col - u) is a difference of nearby numbers, exact in float32.
-        tx_in = (col - rays.u + (dx < 0).astype(k.dtype)) * inv_dx
-        ty_in = (row - rays.v + (dy < 0).astype(k.dtype)) * inv_dy
+        # edge one cell later; col - cu is an exact small integer, u a fraction.
+        tx_in = ((col - rays.cu) - rays.u + (dx < 0).astype(k.dtype)) * inv_dx
+        ty_in = ((row - rays.cv) - rays.v + (dy < 0).astype(k.dtype)) * inv_dy
         # (Clamped at 0 for the cell the ray starts in.)
         t = jnp.maximum(jnp.maximum(tx_in, ty_in), 0.0)
         return t, tx_in + jnp.abs(inv_dx), ty_in + jnp.abs(inv_dy), dx, dy
@@ -209,7 +216,7 @@ class _Marcher(NamedTuple):
         # (a 45-degree ray through lattice corners otherwise could).
         t_jump = t + f
         jump = t_jump > jnp.minimum(tx, ty) + 1e-3
-        k_jump = _flat_index(self.wp, rays.u + t_jump * dx, rays.v + t_jump * dy)
+        k_jump = _flat_index(self.wp, rays, t_jump, dx, dy)
         k_jump = jnp.where(t_jump < rays.t_end, k_jump, self.past_end)
         k_cell = k + jnp.where(tx < ty, jnp.where(dx > 0, 1.0, -1.0), jnp.where(dy > 0, 1.0, -1.0) * self.wp)
         live = (f >= 0) & (t < rays.t_end)
@@ -219,7 +226,7 @@ class _Marcher(NamedTuple):
     def to_cell(self, rays: _Rays, t: jax.Array) -> jax.Array:
         """Phase A -> B: the cell at distance t (the past-end row once t >= t_end)."""
         dx, dy = rays.direction()
-        k = _flat_index(self.wp, rays.u + t * dx, rays.v + t * dy)
+        k = _flat_index(self.wp, rays, t, dx, dy)
         return jnp.where(t < rays.t_end, k, self.past_end)
 
     def to_distance(self, rays: _Rays, k: jax.Array) -> jax.Array:
@@ -351,7 +358,8 @@ def cast_rays(
     v = jnp.where(finite, v, 0.0)[:, None]
     yaw = jnp.where(finite, yaw, 0.0)[:, None]
     cp, sp, cb, sb = _sines(yaw[:, 0], angles)
-    rays = _Rays(u + 1.0, v + 1.0, cp, sp, cb, sb, jnp.zeros((), jnp.float32))
+    cu, cv = jnp.floor(u), jnp.floor(v)
+    rays = _Rays(cu + 1.0, cv + 1.0, u - cu, v - cv, cp, sp, cb, sb, jnp.zeros((), jnp.float32))
     # Where each ray leaves the map rectangle [0, w] x [0, h]; the end stops 1e-3 cells short
     # of it, so that a ray's last cell is in the map or its frame, never beyond.
     dx, dy = rays.direction()

@@ -1,0 +1,168 @@
+import math
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import shared_map_params
+from reference.raycast_ref import cast_rays_ref
+
+import ogm2pgbm_jax as og
+
+
+def diagonal_walls_map():
+    """One-cell-thick diagonal walls in both directions, a few blocks, unknown border."""
+    data = np.zeros((60, 80), np.int8)
+    for i in range(5, 55):
+        data[i, i + 10] = 100  # "/" wall
+        data[i, 75 - i] = 100  # "\" wall
+    data[20:24, 5:9] = 100
+    data[:3, :] = -1
+    data[:, -3:] = -1
+    return og.OccupancyGrid(data, 0.1, (-2.0, 1.5, 0.0))
+
+
+def poses_in(grid, n, rng, at_centres=False):
+    free = np.argwhere(grid.data == 0)
+    cells = free[rng.integers(0, len(free), n)]
+    xy = grid.cell_centers(cells[:, 0], cells[:, 1])
+    if not at_centres:
+        xy = xy + rng.uniform(-0.5, 0.5, (n, 2)) * grid.resolution
+    return np.c_[xy, rng.uniform(-np.pi, np.pi, n)]
+
+
+def f32(a):
+    """The values float32 inputs hold: both casters then see the same rays."""
+    return np.asarray(a, np.float32).astype(np.float64)
+
+
+def check_against_reference(grid, poses, angles, max_range, unknown="pass", min_agree=0.999):
+    poses, angles = f32(poses), f32(angles)
+    ranges = np.asarray(og.cast_rays(grid, poses, angles, max_range, unknown))
+    strict, robust = cast_rays_ref(grid.data, grid.resolution, grid.origin, poses, angles, max_range, unknown)
+    agree = np.mean(np.abs(ranges - strict) <= grid.resolution * (1 + 1e-4))
+    assert agree >= min_agree, agree
+    # Never beyond the inside of an obstacle cell the ray crosses (see traverse()).
+    assert np.all(ranges <= robust + 1e-6), np.max(ranges - robust)
+    assert np.all((ranges >= 0) & (ranges <= max_range))
+    return ranges, strict
+
+
+@pytest.mark.parametrize("unknown", ["pass", "stop"])
+def test_diagonal_walls_random_rays(unknown):
+    grid = diagonal_walls_map()
+    rng = np.random.default_rng(0)
+    check_against_reference(grid, poses_in(grid, 300, rng), np.linspace(-np.pi, np.pi, 360, endpoint=False), 6.0, unknown)
+
+
+def test_diagonal_walls_rays_through_lattice_corners():
+    # Cell-centre origins and 45-degree rays cross the diagonal walls exactly at the corner
+    # shared by two wall cells: the ray must stop there, not slip through.  (Which of the
+    # touching cells a tie picks is a convention, so only the robust bound is compared.)
+    grid = diagonal_walls_map()
+    rng = np.random.default_rng(1)
+    poses = poses_in(grid, 400, rng, at_centres=True)
+    poses[:, 2] = 0.0
+    angles = np.array([math.pi / 4, 3 * math.pi / 4, -math.pi / 4, -3 * math.pi / 4])
+    ranges = np.asarray(og.cast_rays(grid, poses, angles, 20.0))
+    _, robust = cast_rays_ref(grid.data, grid.resolution, grid.origin, f32(poses), f32(angles), 20.0)
+    assert np.all(ranges <= robust + 1e-6)
+    # Independent check: the wall cells are col - row = 10 ("/") and col + row = 75 ("")
+    # for rows 5..54; start and end of each ray must lie on the same side of both.
+    crossed = 0
+    for p, r_row in zip(poses, ranges):
+        r0, c0 = grid.world_to_cell(p[:2])
+        for a, r in zip(angles, r_row):
+            end = p[:2] + max(r - 0.02, 0.0) * np.array([math.cos(a), math.sin(a)])
+            r1, c1 = grid.world_to_cell(end)
+            for side0, side1, rows in (
+                (c0 - r0 - 10, c1 - r1 - 10, (r0, r1)),
+                (c0 + r0 - 75, c1 + r1 - 75, (r0, r1)),
+            ):
+                if side0 * side1 < 0 and 5 <= min(rows) and max(rows) <= 54:
+                    crossed += 1
+    assert crossed == 0
+
+
+def test_open_map_and_simple_geometry():
+    data = np.zeros((50, 50), np.int8)
+    data[:, 40] = 100  # a wall at x = 4.0 .. 4.1 m
+    grid = og.OccupancyGrid(data, 0.1)
+    poses = np.array([[1.05, 2.55, 0.0], [1.05, 2.55, math.pi], [1.05, 2.55, math.pi / 6]])
+    r = np.asarray(og.cast_rays(grid, poses, np.array([0.0]), 10.0))[:, 0]
+    assert r[0] == pytest.approx(4.0 - 1.05, abs=1e-4)
+    assert r[1] == pytest.approx(10.0)  # leaves the map: max range
+    assert r[2] == pytest.approx((4.0 - 1.05) / math.cos(math.pi / 6), abs=1e-3)
+
+
+def test_special_poses():
+    grid = diagonal_walls_map()
+    inside_wall = grid.cell_centers(20, 30)  # data[20, 30] is on the "/" wall
+    outside_left = [grid.origin[0] - 1.0, grid.origin[1] + 2.2]
+    poses = np.array([[*inside_wall, 0.3], [*outside_left, 0.0], [np.nan, 1.0, 0.0], [*outside_left, math.pi]])
+    r = np.asarray(og.cast_rays(grid, poses, np.array([0.0]), 30.0))[:, 0]
+    assert r[0] == 0.0
+    strict, _ = cast_rays_ref(grid.data, grid.resolution, grid.origin, poses[1:2], np.array([0.0]), 30.0)
+    assert r[1] == pytest.approx(strict[0, 0], abs=1e-3) and r[1] > 1.0  # enters the map, hits a wall
+    assert np.isnan(r[2])
+    assert r[3] == 30.0  # points away from the map
+
+
+def test_origin_yaw_is_honoured():
+    grid = diagonal_walls_map()
+    rotated = grid.replace(origin=(3.0, -1.0, 0.7))
+    rng = np.random.default_rng(2)
+    poses = poses_in(grid, 50, rng)
+    angles = np.linspace(-2, 2, 40)
+    # The same poses expressed in the rotated map's world frame see the same ranges.
+    c, s = math.cos(0.7), math.sin(0.7)
+    rel = poses[:, :2] - np.array(grid.origin[:2])
+    moved = np.c_[3.0 + c * rel[:, 0] - s * rel[:, 1], -1.0 + s * rel[:, 0] + c * rel[:, 1], poses[:, 2] + 0.7]
+    a = np.asarray(og.cast_rays(grid, poses, angles, 8.0))
+    b = np.asarray(og.cast_rays(rotated, moved, angles, 8.0))
+    np.testing.assert_allclose(a, b, atol=2e-3)
+    check_against_reference(rotated, moved, angles, 8.0)
+
+
+def test_shapes_jit_vmap_and_determinism():
+    grid = diagonal_walls_map()
+    rcm = og.ray_cast_map(grid)
+    rng = np.random.default_rng(3)
+    poses = jnp.asarray(poses_in(grid, 24, rng).reshape(2, 3, 4, 3), jnp.float32)
+    angles = jnp.linspace(-1.0, 1.0, 7)
+    f = jax.jit(chex.assert_max_traces(og.cast_rays, n=1), static_argnames="max_range")
+    out = f(rcm, poses, angles, max_range=5.0)
+    assert out.shape == (2, 3, 4, 7) and out.dtype == jnp.float32
+    again = f(rcm, poses + 0.0, angles, max_range=5.0)  # new values, same shapes: no retrace
+    assert np.array_equal(np.asarray(out), np.asarray(again))
+    # Other programs (flattened batch, vmap) may round differently by float32 ulps only.
+    flat = np.asarray(jax.jit(og.cast_rays, static_argnames="max_range")(rcm, poses.reshape(-1, 3), angles, max_range=5.0))
+    np.testing.assert_allclose(np.asarray(out).reshape(-1, 7), flat, rtol=0, atol=1e-5)
+    vm = jax.jit(jax.vmap(lambda p: og.cast_rays(rcm, p, angles, 5.0)))(poses.reshape(2, 12, 3))
+    np.testing.assert_allclose(np.asarray(vm).reshape(-1, 7), flat, rtol=0, atol=1e-5)
+
+
+def test_bad_parameters():
+    grid = diagonal_walls_map()
+    with pytest.raises(og.ParameterError):
+        og.cast_rays(grid, np.zeros((2, 2)), np.zeros(3), 5.0)
+    with pytest.raises(og.ParameterError):
+        og.cast_rays(grid, np.zeros((2, 3)), np.zeros(3), -1.0)
+    with pytest.raises(og.ParameterError):
+        og.cast_rays(grid, np.zeros((2, 3)), np.zeros(3), 5.0, unknown="maybe")
+    assert og.cast_rays(grid, np.zeros((0, 3)), np.zeros(3), 5.0).shape == (0, 3)
+
+
+def test_builtin_map_against_reference():
+    grid = og.builtin_map()
+    rng = np.random.default_rng(4)
+    check_against_reference(grid, poses_in(grid, 200, rng), np.linspace(-np.pi, np.pi, 500, endpoint=False), 10.0)
+
+
+@pytest.mark.parametrize("path", shared_map_params())
+@pytest.mark.parametrize("unknown", ["pass", "stop"])
+def test_shared_maps_against_reference(path, unknown):
+    grid = og.load_map(path)
+    rng = np.random.default_rng(5)
+    check_against_reference(grid, poses_in(grid, 200, rng), np.linspace(-np.pi, np.pi, 500, endpoint=False) + 1e-3, 10.0, unknown)

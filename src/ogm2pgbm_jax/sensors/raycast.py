@@ -140,19 +140,18 @@ class _Rays(NamedTuple):
         def get(a, i):
             return a.reshape(-1).at[i].get(mode="fill", fill_value=0)
 
-        dx, dy = self.direction()
-        shape = self.t_end.shape
-        if self.cb.ndim:  # top level: per-pose origins
-            row = idx // shape[-1]
+        one = jnp.ones((), self.t_end.dtype)
+        if self.cb.ndim:  # top level: per-pose origins and yaws, per-beam angles
+            row = idx // self.t_end.shape[-1]
+            col = idx - row * self.t_end.shape[-1]
+            cp, sp, cb, sb = get(self.cp, row), get(self.sp, row), get(self.cb, col), get(self.sb, col)
+            dx, dy = _Rays(0, 0, 0, 0, cp, sp, cb, sb, 0).direction()
             sel = row
         else:
+            dx, dy = get(self.cp, idx), get(self.sp, idx)
             sel = idx
         cu, cv, u, v = (get(a, sel) for a in (self.cu, self.cv, self.u, self.v))
-        one = jnp.ones((), self.t_end.dtype)
-        return _Rays(
-            cu, cv, u, v, get(jnp.broadcast_to(dx, shape), idx), get(jnp.broadcast_to(dy, shape), idx),
-            one, 0 * one, get(self.t_end, idx),
-        )
+        return _Rays(cu, cv, u, v, dx, dy, one, 0 * one, get(self.t_end, idx))
 
 
 def _flat_index(wp: int, rays: _Rays, t: jax.Array, dx: jax.Array, dy: jax.Array) -> jax.Array:
@@ -182,7 +181,9 @@ class _Marcher(NamedTuple):
         dx, dy = rays.direction()
         k = _flat_index(self.wp, rays, t, dx, dy).astype(jnp.int32)
         f = self.flat.at[k].get(mode="clip")
-        return jnp.where((f >= _PARK) & (t < rays.t_end), t + f, t)
+        # No check against t_end here (one array less to stream): a ray past its end may
+        # jump on through cells that no longer matter; to_cell() parks it past the end.
+        return jnp.where(f >= _PARK, t + f, t)
 
     # --- phase B -------------------------------------------------------------------------
     def value(self, k: jax.Array) -> jax.Array:
@@ -265,25 +266,23 @@ class _Marcher(NamedTuple):
             k = self.round(rays, k, steps_a, steps_b)
         last = sub_rounds[-1]
 
-        def remaining(kk):
-            return jnp.sum(~self.done(rays, kk))
-
         n = k.size
         capacity = n // shrink
         limit = capacity if capacity >= 256 else 0
 
         def cond(carry):
-            i, kk = carry
-            return (i < max_rounds) & (remaining(kk) > limit)
+            i, _, left = carry
+            return (i < max_rounds) & (jnp.sum(left) > limit)
 
         def body(carry):
-            i, kk = carry
-            return i + 1, self.round(rays, kk, *last)
+            i, kk, _ = carry
+            kk = self.round(rays, kk, *last)
+            return i + 1, kk, ~self.done(rays, kk)
 
-        k = jax.lax.while_loop(cond, body, (0, k))[1]
+        _, k, left = jax.lax.while_loop(cond, body, (0, k, ~self.done(rays, k)))
         if not limit:
             return k
-        (idx,) = jnp.nonzero(~self.done(rays, k).reshape(-1), size=capacity, fill_value=n)
+        (idx,) = jnp.nonzero(left.reshape(-1), size=capacity, fill_value=n)
         sub_k = k.reshape(-1).at[idx].get(mode="fill", fill_value=0)
         sub_k = self.cascade(rays.take(idx), sub_k, sub_rounds, sub_rounds, shrink, max_rounds)
         return k.reshape(-1).at[idx].set(sub_k, mode="drop").reshape(k.shape)

@@ -242,7 +242,10 @@ class _Marcher(NamedTuple):
             t = self.to_distance(rays, k)
             t = jax.lax.fori_loop(0, steps_a, lambda _, x: self.step_a(rays, x), t, )
             k = jnp.where(hit, k, self.to_cell(rays, t))
-        return jax.lax.fori_loop(0, steps_b, lambda _, x: self.step_b(rays, x), k, unroll=True)
+        k = jax.lax.fori_loop(0, steps_b, lambda _, x: self.step_b(rays, x), k, unroll=True)
+        # Materialize k: its consumers (masks, gathers, the next round) would otherwise each
+        # get their own copy of the unrolled steps fused in.
+        return jax.lax.optimization_barrier(k)
 
     def done(self, rays: _Rays, k: jax.Array) -> jax.Array:
         return (self.value(k) < 0) | (self.cell(rays, k)[0] >= rays.t_end)

@@ -11,11 +11,12 @@ obstacle cell the ray enters.
 
 Speed on the CPU comes from avoiding lock-step divergence (REFERENCE section 8):
 
-1. *Phase A* (all rays): pure jumps, state = one float per ray, a few cheap steps.  A ray
-   "parks" once its clearance is below half a cell or it has passed its end.
-2. *Phase B* (rays still short of their end): jumps + exact traversal until a hit.
-Each phase runs a fixed number of steps for every ray, then only the stragglers, compacted
-into arrays of a quarter of the size (and so on), so no ray waits for the slowest one.
+* *phase A* steps only jump; their state is one float per ray and they are cheap.  A ray
+  parks once its cell is next to an obstacle (clearance below half a cell);
+* *phase B* steps jump or walk cell by cell; their state is the cell index;
+* rounds of a few A steps then a few B steps run on every ray; the stragglers left after the
+  fixed rounds are compacted into arrays of a quarter of the size (and so on), so no ray
+  waits for the slowest one.
 """
 
 from __future__ import annotations
@@ -104,9 +105,9 @@ def ray_cast_map(grid: OccupancyGrid, unknown: str = "pass") -> RayCastMap:
 
 # --------------------------------------------------------------------------------------
 # Rays.  A batch of rays is described by broadcasting arrays
-#   Rays(u, v, cp, sp, cb, sb, t_end)
-# with the origin (u, v) in padded grid cells and the direction (cp cb - sp sb,
-# sp cb + cp sb): at the top level u, v, cp, sp are (P, 1) per pose, cb, sb (1, B) per beam
+#   Rays(cu, cv, u, v, cp, sp, cb, sb, t_end)
+# with the origin (cu + u, cv + v) in padded grid cells and the direction (cp cb - sp sb,
+# sp cb + cp sb): at the top level cu, cv, u, v, cp, sp are (P, 1) per pose, cb, sb (1, B) per beam
 # and t_end (P, B), so that no per-ray origin or direction is ever stored; compacted
 # stragglers carry flat (n,) arrays with cb = 1, sb = 0.  Directions are rebuilt inside each
 # step, where they cost a few multiplies instead of memory traffic.

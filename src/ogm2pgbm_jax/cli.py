@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -232,6 +233,128 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------
+# ogm2pgbm
+# --------------------------------------------------------------------------------------
+def _check_writable(path: Path, what: str) -> None:
+    """Fail before the work starts when ``path`` cannot be written."""
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.exists() and path.is_dir() and what != "bag":
+        raise ParameterError(f"{what} output {path} is a directory; give a file name")
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise ParameterError(f"cannot write {what} output {path}: {probe} is not a writable folder")
+
+
+def run_ogm2pgbm(
+    map_path: Path | None,
+    output: Path,
+    pbstream: Path | None = None,
+    bag: Path | None = None,
+    preview: Path | None = None,
+    config: Path | None = None,
+    lidar_overrides: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """MAP.yaml -> .pgbm (+ .pbstream, ROS bag, preview); returns the summary."""
+    from .maps import builtin_map, load_map
+    from .pgbm.builder import PgbmConfig, ogm_to_pgbm
+    from .pgbm.io import save_pgbm
+    from .sensors.lidar import LidarSpec
+
+    t0 = time.perf_counter()
+    outputs = [(output, "pgbm"), (pbstream, "pbstream"), (bag, "bag"), (preview, "preview")]
+    for path, what in outputs:
+        if path is not None:
+            _check_writable(path, what)
+    cfg = PgbmConfig.from_yaml(config) if config else PgbmConfig()
+    if lidar_overrides:
+        spec = cfg.lidar.to_dict()
+        if "fov_deg" in lidar_overrides or "num_beams" in lidar_overrides:
+            fov = lidar_overrides.get("fov_deg",
+                                      np.degrees(spec["angle_increment"] * (spec["num_beams"] - 1)))
+            beams = lidar_overrides.get("num_beams", spec["num_beams"])
+            lidar = LidarSpec.from_fov(beams, fov, lidar_overrides.get("range_max",
+                                                                       spec["range_max"]),
+                                       spec["range_min"], name="custom")
+        else:
+            spec.update(lidar_overrides)
+            lidar = LidarSpec(**spec)
+        cfg = PgbmConfig.from_dict({**cfg.to_dict(), "lidar": lidar.to_dict(), **(overrides or {})})
+    elif overrides:
+        cfg = PgbmConfig.from_dict({**cfg.to_dict(), **overrides})
+    grid = load_map(map_path) if map_path else builtin_map()
+    name = str(map_path) if map_path else "built-in office map"
+    _progress(f"map: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
+    pgbm = ogm_to_pgbm(grid, config=cfg, where=name, progress=_progress,
+                       source={"map_file": name})
+    files = [str(save_pgbm(pgbm, output))]
+    if pbstream is not None:
+        from .pgbm.pbstream import write_pbstream
+
+        write_pbstream(pgbm, pbstream)
+        files.append(str(pbstream))
+    if bag is not None:
+        from .pgbm.rosbag import write_bag
+
+        write_bag(pgbm, bag)
+        files.append(str(bag))
+    if preview is not None:
+        from .pgbm.preview import render_preview
+
+        render_preview(grid, pgbm, preview, title=f"{Path(name).name}: PGBM")
+        files.append(str(preview))
+    counts = pgbm.constraint_counts()
+    return {
+        "map": name,
+        "nodes": pgbm.num_nodes,
+        "trajectories": pgbm.num_trajectories,
+        "submaps": len(pgbm.submaps),
+        "constraints": counts,
+        "path_length_m": pgbm.path_length(),
+        "coverage": pgbm.source["coverage"],
+        "regions": pgbm.source["regions"],
+        "lidar": f"{cfg.lidar.num_beams} beams, {np.degrees(cfg.lidar.angle_max - cfg.lidar.angle_min):.1f} deg, "
+                 f"{cfg.lidar.range_max:g} m",
+        "timings": pgbm.source["timings"],
+        "time_s": time.perf_counter() - t0,
+        "files": files,
+    }
+
+
+def _cmd_ogm2pgbm(args: argparse.Namespace) -> int:
+    lidar = {}
+    if args.beams is not None:
+        lidar["num_beams"] = args.beams
+    if args.fov is not None:
+        lidar["fov_deg"] = args.fov
+    if args.max_range is not None:
+        lidar["range_max"] = args.max_range
+    overrides = {}
+    if args.largest_region:
+        overrides["regions"] = "largest"
+    if args.keep_outside:
+        overrides["leak"] = "keep"
+    out = Path(args.output) if args.output else (
+        Path(args.map).with_suffix(".pgbm").name if args.map else Path("builtin.pgbm"))
+    s = run_ogm2pgbm(args.map, Path(out), args.pbstream, args.bag, args.preview, args.config,
+                     lidar, overrides)
+    c = s["constraints"]
+    print(f"nodes        {s['nodes']} in {s['trajectories']} trajectory(ies)")
+    print(f"submaps      {s['submaps']}")
+    print(f"constraints  {c['INTRA_SUBMAP'] + c['INTER_SUBMAP']} "
+          f"({c['INTRA_SUBMAP']} INTRA_SUBMAP, {c['INTER_SUBMAP']} INTER_SUBMAP)")
+    print(f"path         {s['path_length_m']:.1f} m")
+    print(f"coverage     {100 * s['coverage']:.2f} % of the free cells seen")
+    print(f"lidar        {s['lidar']}")
+    print(f"time         {s['time_s']:.2f} s (ray casting {s['timings']['raycast_s']:.2f} s "
+          "with JIT)")
+    print(f"wrote        {', '.join(s['files'])}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ogm2pgbm-jax",
@@ -278,6 +401,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-range", type=float, default=10.0, help="max range in metres (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed for the poses (default 0)")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser(
+        "ogm2pgbm",
+        help="build a pose-graph map (.pgbm, .pbstream, ROS bag) from a ROS map",
+        description=(
+            "Turn an occupancy grid map into a pose-graph-based map: skeleton of the free "
+            "space, wavefront coverage path, simulated LiDAR scans along it (JAX ray casting, "
+            "noise-free), Cartographer-style submaps (0.05 m, hit 0.55 / miss 0.49) and "
+            "INTRA/INTER_SUBMAP constraints with exact relative poses. Writes the native .pgbm "
+            "and optionally a Cartographer .pbstream, a ROS bag of /scan, /odom, /tf and a "
+            "preview PNG. A map whose outside is painted free is detected and only the "
+            "building is covered. All options of the pipeline can be set in a YAML file "
+            "(--config; keys = the fields of ogm2pgbm_jax.pgbm.PgbmConfig)."
+        ),
+    )
+    p.add_argument("map", type=Path, nargs="?", default=None, metavar="MAP.yaml",
+                   help="map_server YAML (default: the built-in office map)")
+    p.add_argument("-o", "--output", type=Path, default=None, metavar="MAP.pgbm",
+                   help="native pose-graph map file (default: MAP.pgbm in the current folder)")
+    p.add_argument("--pbstream", type=Path, default=None, metavar="F.pbstream",
+                   help="also write a Cartographer .pbstream (format version 2)")
+    p.add_argument("--bag", type=Path, default=None, metavar="F",
+                   help="also write a ROS bag: F.bag = ROS 1, F.mcap or a folder = ROS 2 (MCAP)")
+    p.add_argument("--preview", type=Path, default=None, metavar="PNG",
+                   help="draw submaps, nodes and constraints over the map")
+    p.add_argument("--config", type=Path, default=None, metavar="YAML",
+                   help="pipeline options (robot radius, motion filter, submap size, lidar ...)")
+    p.add_argument("--beams", type=int, default=None,
+                   help="LiDAR beams (default 1081, Hokuyo UST-10LX; 360 = the reference)")
+    p.add_argument("--fov", type=float, default=None,
+                   help="LiDAR field of view in degrees (default 270)")
+    p.add_argument("--max-range", type=float, default=None,
+                   help="LiDAR max range in metres (default 10)")
+    p.add_argument("--largest-region", action="store_true",
+                   help="cover only the largest free region (default: one trajectory each)")
+    p.add_argument("--keep-outside", action="store_true",
+                   help="cover free space outside the building too (no leak detection)")
+    p.set_defaults(func=_cmd_ogm2pgbm)
     return parser
 
 

@@ -1,0 +1,70 @@
+"""Preview figure of a pose-graph map: the OGM, the submaps in colour, nodes and constraints."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .._fileio import atomic_write
+from ..maps.grid import OccupancyGrid
+from .model import INTER_SUBMAP, INTRA_SUBMAP, PoseGraphMap
+
+
+def render_preview(grid: OccupancyGrid, pgbm: PoseGraphMap, path: str | os.PathLike,
+                   title: str | None = None, dpi: int = 150) -> Path:
+    """Draw the method's figure: OGM in grey, each submap's occupied cells in its own colour,
+    the coverage path, the nodes and the constraints (INTRA thin, INTER faint); PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    path = Path(path)
+    img = np.full(grid.shape, 0.80)
+    img[grid.free] = 1.0
+    img[grid.occupied] = 0.0
+    x0, y0 = grid.origin[0], grid.origin[1]
+    w, h = grid.size_m
+    aspect = h / w if w else 1.0
+    fig, ax = plt.subplots(figsize=(9, max(4.0, min(14.0, 9 * aspect))))
+    # (The origin yaw, when non-zero, is not drawn: the preview shows the grid axis-aligned.)
+    ax.imshow(img, cmap="gray", vmin=0, vmax=1, origin="lower", extent=(x0, x0 + w, y0, y0 + h),
+              interpolation="nearest")
+    cmap = plt.get_cmap("tab20")
+    for i, sm in enumerate(pgbm.submaps):
+        occ = sm.occupied(0.5)
+        rgba = np.zeros((*sm.shape, 4))
+        rgba[occ] = (*cmap(i % 20)[:3], 0.9)
+        sx, sy = sm.grid_origin
+        ax.imshow(rgba, origin="lower", interpolation="nearest",
+                  extent=(sx, sx + sm.shape[1] * sm.resolution, sy, sy + sm.shape[0] * sm.resolution))
+    sub_xy = np.array([s.pose[:2] for s in pgbm.submaps]).reshape(-1, 2)
+    nodes = pgbm.node_poses[:, :2]
+    for kind, colour, alpha, lw in ((INTER_SUBMAP, "tab:orange", 0.04, 0.3),
+                                    (INTRA_SUBMAP, "tab:green", 0.10, 0.3)):
+        sel = pgbm.constraint_kind == kind
+        if sel.any():
+            segs = np.stack([sub_xy[pgbm.constraint_submap[sel]], nodes[pgbm.constraint_node[sel]]], 1)
+            ax.add_collection(LineCollection(segs, colors=colour, alpha=alpha, linewidths=lw))
+    for k in np.unique(pgbm.path_trajectory):
+        p = pgbm.path[pgbm.path_trajectory == k]
+        ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=0.6, alpha=0.6)
+    ax.plot(nodes[:, 0], nodes[:, 1], ".", color="tab:blue", ms=1.5)
+    ax.plot(sub_xy[:, 0], sub_xy[:, 1], "^", color="tab:red", ms=5, mec="k", mew=0.4)
+    counts = pgbm.constraint_counts()
+    ax.set_title(title or (f"{pgbm.num_nodes} nodes, {len(pgbm.submaps)} submaps, "
+                           f"{counts['INTRA_SUBMAP']} intra + {counts['INTER_SUBMAP']} inter "
+                           f"constraints"), fontsize=9)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_xlim(x0, x0 + w)
+    ax.set_ylim(y0, y0 + h)
+    ax.set_aspect("equal")
+    fig.tight_layout()
+    with atomic_write(path) as f:
+        fig.savefig(f, format="png", dpi=dpi)
+    plt.close(fig)
+    return path

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -8,6 +9,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 sys.path.insert(0, str(ROOT / "tests"))
+# The CLI keeps compiled kernels in ~/.cache; tests leave the home folder alone.
+os.environ.setdefault("OGM2PGBM_JAX_CACHE", "0")
 
 SHARED_MAPS = sorted((SHARED_DATA / "maps").glob("*/*.yaml")) if SHARED_DATA.exists() else []
 

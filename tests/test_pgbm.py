@@ -464,3 +464,74 @@ def test_gazebo_map_with_free_outside_covers_the_building_not_the_outside():
     assert pgbm.source["coverage"] >= 0.99
     # Every ray hits the building from inside: nothing escapes to max range through a wall.
     assert (pgbm.node_ranges < pgbm.lidar.range_max).mean() > 0.9
+
+
+def test_polygon_insertion_matches_walking_every_ray():
+    """The builder rasterises a scan's polygon; walking every beam must give (almost) the same
+    miss cells and exactly the same hit cells."""
+    from reference.submap_ref import scan_cells_ref
+
+    grid = builtin_map()
+    lidar = LidarSpec()
+    poses = np.array([[5.0, 8.8, 0.3], [12.0, 2.0, 2.0], [20.0, 4.0, -2.5], [26.0, 15.5, -1.0]])
+    ranges = builder.simulate_scans(grid, poses, lidar)
+    for pose, r in zip(poses, ranges):
+        ras = builder._raster_scan(pose, r, lidar.angles, lidar, 0.05, 5.0)
+        hits = set(map(tuple, ras.hits.tolist()))
+        ys, xs = np.nonzero(ras.miss)
+        misses = set(zip((xs + ras.x0).tolist(), (ys + ras.y0).tolist()))
+        ref_hits, ref_misses = scan_cells_ref(pose, r.astype(np.float64), lidar.angles,
+                                              lidar.range_max, 0.05, 5.0)
+        assert hits == ref_hits
+        both = len(misses & ref_misses)
+        assert both / len(ref_misses) >= 0.97      # the rays' cells are in the polygon
+        assert both / len(misses) >= 0.97          # and the polygon adds only slivers
+
+
+# --------------------------------------------------------------------------------------
+# exports of a built map
+# --------------------------------------------------------------------------------------
+def test_built_map_through_pbstream_reads_back_and_renders_the_walls(office, tmp_path):
+    from ogm2pgbm_jax.pgbm.pbstream import read_pbstream, submaps_to_grid, write_pbstream
+
+    grid, pgbm = office
+    data = read_pbstream(write_pbstream(pgbm, tmp_path / "office.pbstream"))
+    assert len(data.submaps) == len(pgbm.submaps)
+    assert all(a.equals(b) for a, b in zip(data.submaps, pgbm.submaps))
+    np.testing.assert_allclose(data.node_global_poses, pgbm.node_poses, atol=1e-12)
+    np.testing.assert_array_equal(data.constraint_kind, pgbm.constraint_kind)
+    np.testing.assert_array_equal(data.constraint_node, pgbm.constraint_node)
+    np.testing.assert_allclose(data.constraint_pose, pgbm.constraint_pose, atol=1e-12)
+    # Rendered into a ROS map, the submaps show the OGM's walls: every rendered obstacle is
+    # at a wall, and the walls the robot could see are rendered.
+    rendered = submaps_to_grid(data.submaps)
+    dist_ogm = distance_field(grid)
+    rows, cols = np.nonzero(rendered.occupied)
+    rr, cc = grid.world_to_cell(rendered.cell_centers(rows, cols))
+    assert np.mean(dist_ogm[rr, cc] <= 0.05 + 0.05 * math.sqrt(0.5)) >= 0.95
+    import cv2
+
+    faces = grid.occupied & (cv2.dilate(grid.free.astype(np.uint8), np.ones((3, 3))) > 0)
+    dist_rendered = distance_field(rendered)
+    fr, fc = np.nonzero(faces)
+    rr, cc = rendered.world_to_cell(grid.cell_centers(fr, fc))
+    ok = (rr >= 0) & (rr < rendered.height) & (cc >= 0) & (cc < rendered.width)
+    near = np.zeros(len(fr), bool)
+    near[ok] = dist_rendered[rr[ok], cc[ok]] <= 0.05 * (1 + math.sqrt(0.5))
+    assert near.mean() >= 0.9
+
+
+def test_built_map_through_ros_bags_has_one_scan_per_node(office, tmp_path):
+    from ogm2pgbm_jax.pgbm.rosbag import read_bag_scans, write_bag
+
+    _, pgbm = office
+    for name in ("office.bag", "office_ros2"):
+        back = read_bag_scans(write_bag(pgbm, tmp_path / name))
+        assert len(back["ranges"]) == pgbm.num_nodes
+        r = np.asarray(back["ranges"])
+        expect = np.where(pgbm.node_ranges >= pgbm.lidar.range_max, np.inf, pgbm.node_ranges)
+        np.testing.assert_array_equal(r, expect)
+        np.testing.assert_allclose(back["odom_poses"][:, :2], pgbm.node_poses[:, :2], atol=1e-9)
+        np.testing.assert_allclose(se2.wrap_angle(back["odom_poses"][:, 2] - pgbm.node_poses[:, 2]),
+                                   0, atol=1e-9)
+        assert back["scan_info"]["angle_increment"] == pytest.approx(pgbm.lidar.angle_increment)

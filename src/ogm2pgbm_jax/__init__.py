@@ -14,24 +14,33 @@ from .maps import (
     world_to_grid,
 )
 from . import se2
+from .pgbm import PgbmConfig, PoseGraphMap, Submap, load_pgbm, ogm_to_pgbm, save_pgbm
 from .sensors import RayCastMap, cast_rays, ray_cast_map
+from .sensors.lidar import LidarSpec
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "LidarSpec",
     "MapError",
     "OccupancyGrid",
     "Ogm2PgbmError",
     "ParameterError",
+    "PgbmConfig",
+    "PoseGraphMap",
     "RayCastMap",
+    "Submap",
     "__version__",
     "builtin_map",
     "cast_rays",
     "distance_field",
     "grid_to_world",
     "load_map",
+    "load_pgbm",
+    "ogm_to_pgbm",
     "ray_cast_map",
     "save_map",
+    "save_pgbm",
     "se2",
     "world_to_grid",
 ]

@@ -118,10 +118,12 @@ def run_demo(
     max_range: float = 10.0,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Map -> ROS files -> distance field -> simulated LiDAR scans (JAX) -> preview.
+    """Map -> ROS files -> distance field -> simulated LiDAR scans (JAX) -> preview, then the
+    pose-graph map of the same map (``ogm2pgbm`` with its defaults).
 
     Writes ``map.pgm`` / ``map.yaml``, ``scans.npz`` (poses, angles, ranges),
-    ``summary.json`` and ``preview.png`` into ``out_dir``.
+    ``preview.png``, ``map.pgbm``, ``map.pbstream``, ``map.bag`` (ROS 1), ``pgbm.png`` and
+    ``summary.json`` into ``out_dir``.
     """
     import jax
 
@@ -135,14 +137,14 @@ def run_demo(
         raise ParameterError("--max-range must be > 0 m and --fov in (0, 360] degrees")
     grid = load_map(map_path) if map_path else builtin_map()
     name = str(map_path) if map_path else "built-in office map"
-    _progress(f"[1/4] map: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
+    _progress(f"[1/5] map: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
     out_dir.mkdir(parents=True, exist_ok=True)
     save_map(grid, out_dir / "map.yaml")
 
-    _progress("[2/4] distance field")
+    _progress("[2/5] distance field")
     dist = distance_field(grid, max_dist=2.0)
 
-    _progress(f"[3/4] ray casting {num_poses} scans x {num_beams} beams")
+    _progress(f"[3/5] ray casting {num_poses} scans x {num_beams} beams")
     rng = np.random.default_rng(seed)
     free = np.argwhere(grid.free & (dist > 0.3))
     if len(free) == 0:
@@ -162,8 +164,12 @@ def run_demo(
     with atomic_write(out_dir / "scans.npz") as f:
         np.savez_compressed(f, poses=poses, angles=angles, ranges=ranges)
 
-    _progress("[4/4] preview")
+    _progress("[4/5] preview")
     _preview(grid, poses, angles, ranges, max_range, out_dir / "preview.png")
+
+    _progress("[5/5] pose-graph map (ogm2pgbm)")
+    pg = run_ogm2pgbm(map_path, out_dir / "map.pgbm", out_dir / "map.pbstream",
+                      out_dir / "map.bag", out_dir / "pgbm.png")
     summary = {
         "version": __version__,
         "map": name,
@@ -178,7 +184,10 @@ def run_demo(
         "raycast_s": again,
         "ns_per_ray": again / ranges.size * 1e9,
         "device": str(jax.devices()[0]),
-        "files": ["map.yaml", "map.pgm", "scans.npz", "summary.json", "preview.png"],
+        "pgbm": {k: pg[k] for k in ("nodes", "submaps", "constraints", "path_length_m",
+                                    "coverage", "time_s")},
+        "files": ["map.yaml", "map.pgm", "scans.npz", "summary.json", "preview.png",
+                  "map.pgbm", "map.pbstream", "map.bag", "pgbm.png"],
     }
     write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
@@ -227,7 +236,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         f"wrote {args.output}/: {', '.join(summary['files'])}\n"
         f"{summary['num_scans']} scans x {summary['num_beams']} beams, mean range "
         f"{summary['mean_range_m']:.2f} m, {summary['ns_per_ray']:.1f} ns per ray after JIT "
-        f"on {summary['device']}"
+        f"on {summary['device']}\n"
+        f"pose-graph map: {summary['pgbm']['nodes']} nodes, {summary['pgbm']['submaps']} submaps, "
+        f"{sum(summary['pgbm']['constraints'].values())} constraints, coverage "
+        f"{100 * summary['pgbm']['coverage']:.2f} %, {summary['pgbm']['time_s']:.1f} s"
     )
     return 0
 
@@ -315,12 +327,18 @@ def run_ogm2pgbm(
         "path_length_m": pgbm.path_length(),
         "coverage": pgbm.source["coverage"],
         "regions": pgbm.source["regions"],
-        "lidar": f"{cfg.lidar.num_beams} beams, {np.degrees(cfg.lidar.angle_max - cfg.lidar.angle_min):.1f} deg, "
+        "lidar": f"{cfg.lidar.num_beams} beams, {_fov_deg(cfg.lidar):.1f} deg, "
                  f"{cfg.lidar.range_max:g} m",
         "timings": pgbm.source["timings"],
         "time_s": time.perf_counter() - t0,
         "files": files,
     }
+
+
+def _fov_deg(lidar) -> float:
+    full = lidar.num_beams * lidar.angle_increment
+    span = (lidar.num_beams - 1) * lidar.angle_increment
+    return 360.0 if abs(full - 2 * np.pi) < 1e-9 else float(np.degrees(span))
 
 
 def _cmd_ogm2pgbm(args: argparse.Namespace) -> int:
@@ -442,9 +460,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _enable_compilation_cache() -> None:
+    """Keep compiled JAX kernels on disk between runs (``OGM2PGBM_JAX_CACHE``: a folder, or
+    ``0`` to switch the cache off; default ``~/.cache/ogm2pgbm_jax/xla``)."""
+    where = os.environ.get("OGM2PGBM_JAX_CACHE", str(Path.home() / ".cache" / "ogm2pgbm_jax" / "xla"))
+    if where in ("", "0", "off", "no"):
+        return
+    try:
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", where)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except Exception:  # an old JAX without the option, or an unwritable home: no cache
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command in ("ogm2pgbm", "demo"):
+        _enable_compilation_cache()
     try:
         return int(args.func(args) or 0)
     except Ogm2PgbmError as exc:

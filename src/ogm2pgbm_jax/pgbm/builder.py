@@ -200,18 +200,33 @@ def motion_filter(poses: np.ndarray, stamps: np.ndarray, max_distance: float,
     return np.asarray(keep)
 
 
+# Scans are cast in chunks of this many poses: one compiled shape for every map (the JIT
+# cost is paid once, and hits the persistent cache across maps), and ray-state arrays that
+# stay in cache.  The step schedule suits full scans from free space; results do not depend
+# on it.
+SCAN_CHUNK = 256
+_SCAN_SCHEDULE = dict(rounds=((12, 3),), sub_rounds=((6, 2),), shrink=32)
+
+
 def simulate_scans(grid: OccupancyGrid, poses: np.ndarray, lidar: LidarSpec,
                    unknown: str = "pass") -> np.ndarray:
-    """(N, B) float32 noise-free ranges of ``lidar`` at every pose, in one JAX call."""
+    """(N, B) float32 noise-free ranges of ``lidar`` at every pose (JAX, in fixed chunks)."""
     import jax
 
     from ..sensors.raycast import cast_rays, ray_cast_map
 
+    poses = np.asarray(poses, np.float32).reshape(-1, 3)
+    n = len(poses)
+    if n == 0:
+        return np.zeros((0, lidar.num_beams), np.float32)
     rcm = ray_cast_map(grid, unknown)
-    ranges = jax.jit(cast_rays, static_argnames=("max_range",))(
-        rcm, np.asarray(poses, np.float32), lidar.angles.astype(np.float32),
-        max_range=float(lidar.range_max))
-    return np.asarray(ranges)
+    angles = jax.numpy.asarray(lidar.angles, jax.numpy.float32)
+    cast = jax.jit(lambda r, p, a: cast_rays(r, p, a, float(lidar.range_max), **_SCAN_SCHEDULE))
+    chunk = min(SCAN_CHUNK, n)
+    pad = -n % chunk
+    padded = np.concatenate([poses, np.repeat(poses[-1:], pad, axis=0)])
+    out = [cast(rcm, padded[i:i + chunk], angles) for i in range(0, len(padded), chunk)]
+    return np.concatenate([np.asarray(o) for o in out])[:n]
 
 
 # --------------------------------------------------------------------------------------
@@ -223,7 +238,9 @@ class _ScanRaster:
 
     x0: int
     y0: int
-    miss: np.ndarray     # (h, w) bool, polygon cells minus hits
+    x1: int
+    y1: int
+    miss: np.ndarray     # (y1 - y0, x1 - x0) bool, cells of the polygon that are not hits
     hits: np.ndarray     # (n, 2) int (ix, iy) lattice cells holding an endpoint
 
 
@@ -250,10 +267,12 @@ def _raster_scan(pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, lidar
     # Pixel (i, j) of the mask is lattice cell (x0 + i, y0 + j), centre at +0.5.
     pts = np.rint(np.stack([xs - x0 - 0.5, ys - y0 - 0.5], -1) * (1 << _SHIFT)).astype(np.int32)
     cv2.fillPoly(mask, [pts], 1, lineType=cv2.LINE_8, shift=_SHIFT)
-    hits = np.unique(np.stack([hx, hy], -1), axis=0) if hit.any() else np.zeros((0, 2), np.int64)
-    miss = mask.astype(bool)
-    miss[hits[:, 1] - y0, hits[:, 0] - x0] = False
-    return _ScanRaster(x0, y0, miss, hits)
+    w = x1 - x0
+    flat = np.unique((hy - y0) * w + (hx - x0))
+    hits = np.stack([flat % w + x0, flat // w + y0], -1)
+    miss = mask.view(bool)
+    miss.reshape(-1)[flat] = False
+    return _ScanRaster(x0, y0, x1, y1, miss, hits)
 
 
 @dataclass
@@ -266,8 +285,7 @@ class _SubmapBuilder:
 
 
 def _lattice_bounds(raster: _ScanRaster) -> tuple[int, int, int, int]:
-    h, w = raster.miss.shape
-    return raster.x0, raster.y0, raster.x0 + w, raster.y0 + h
+    return raster.x0, raster.y0, raster.x1, raster.y1
 
 
 def build_submaps(node_poses: np.ndarray, node_ranges: np.ndarray, node_trajectory: np.ndarray,
@@ -295,13 +313,15 @@ def build_submaps(node_poses: np.ndarray, node_ranges: np.ndarray, node_trajecto
             x0, y0 = bounds[:, 0].min(), bounds[:, 1].min()
             x1, y1 = bounds[:, 2].max(), bounds[:, 3].max()
             values = np.zeros((y1 - y0, x1 - x0), np.uint16)
+            flat_values = values.reshape(-1)
+            width = x1 - x0
             for i in part:
                 ras = rasters[i]
-                h, w = ras.miss.shape
-                win = values[ras.y0 - y0: ras.y0 - y0 + h, ras.x0 - x0: ras.x0 - x0 + w]
                 # Hits first; misses skip the cells a hit updated (they are not in `miss`).
-                hy, hx = ras.hits[:, 1] - y0, ras.hits[:, 0] - x0
-                values[hy, hx] = hit_table[values[hy, hx]]
+                # Each cell appears once per scan, so fancy-index updates are exact.
+                f = (ras.hits[:, 1] - y0) * width + (ras.hits[:, 0] - x0)
+                flat_values[f] = hit_table[flat_values[f]]
+                win = values[ras.y0 - y0: ras.y1 - y0, ras.x0 - x0: ras.x1 - x0]
                 win[ras.miss] = miss_table[win[ras.miss]]
             probability = value_to_probability(values)
             submaps.append(Submap(

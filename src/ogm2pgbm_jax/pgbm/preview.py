@@ -13,7 +13,7 @@ from .model import INTER_SUBMAP, INTRA_SUBMAP, PoseGraphMap
 
 
 def render_preview(grid: OccupancyGrid, pgbm: PoseGraphMap, path: str | os.PathLike,
-                   title: str | None = None, dpi: int = 150) -> Path:
+                   title: str | None = None, dpi: int = 150, max_lines: int = 6000) -> Path:
     """Draw the method's figure: OGM in grey, each submap's occupied cells in its own colour,
     the coverage path, the nodes and the constraints (INTRA thin, INTER faint); PNG."""
     import matplotlib
@@ -34,21 +34,34 @@ def render_preview(grid: OccupancyGrid, pgbm: PoseGraphMap, path: str | os.PathL
     ax.imshow(img, cmap="gray", vmin=0, vmax=1, origin="lower", extent=(x0, x0 + w, y0, y0 + h),
               interpolation="nearest")
     cmap = plt.get_cmap("tab20")
-    for i, sm in enumerate(pgbm.submaps):
-        occ = sm.occupied(0.5)
-        rgba = np.zeros((*sm.shape, 4))
-        rgba[occ] = (*cmap(i % 20)[:3], 0.9)
-        sx, sy = sm.grid_origin
-        ax.imshow(rgba, origin="lower", interpolation="nearest",
-                  extent=(sx, sx + sm.shape[1] * sm.resolution, sy, sy + sm.shape[0] * sm.resolution))
+    if pgbm.submaps:
+        # One canvas on the submaps' common lattice: each submap paints its occupied cells
+        # in its own colour (later submaps on top).
+        res = pgbm.submaps[0].resolution
+        lo = np.min([s.grid_origin for s in pgbm.submaps], axis=0)
+        hi = np.max([s.grid_origin + np.array(s.shape[::-1]) * s.resolution
+                     for s in pgbm.submaps], axis=0)
+        shape = np.ceil((hi - lo) / res - 1e-6).astype(int)[::-1]
+        canvas = np.zeros((*shape, 4))
+        for i, sm in enumerate(pgbm.submaps):
+            r0, c0 = np.rint((sm.grid_origin - lo)[::-1] / res).astype(int)
+            rows, cols = np.nonzero(sm.occupied(0.5))
+            canvas[rows + r0, cols + c0] = (*cmap(i % 20)[:3], 0.9)
+        ax.imshow(canvas, origin="lower", interpolation="nearest",
+                  extent=(lo[0], lo[0] + shape[1] * res, lo[1], lo[1] + shape[0] * res))
     sub_xy = np.array([s.pose[:2] for s in pgbm.submaps]).reshape(-1, 2)
     nodes = pgbm.node_poses[:, :2]
+    drawn_note = ""
     for kind, colour, alpha, lw in ((INTER_SUBMAP, "tab:orange", 0.04, 0.3),
                                     (INTRA_SUBMAP, "tab:green", 0.10, 0.3)):
-        sel = pgbm.constraint_kind == kind
-        if sel.any():
+        sel = np.flatnonzero(pgbm.constraint_kind == kind)
+        if len(sel) > max_lines:   # a readable figure, drawn in reasonable time
+            sel = sel[np.linspace(0, len(sel) - 1, max_lines).astype(int)]
+            drawn_note = f" (constraints: {max_lines} of each kind drawn)"
+        if len(sel):
             segs = np.stack([sub_xy[pgbm.constraint_submap[sel]], nodes[pgbm.constraint_node[sel]]], 1)
-            ax.add_collection(LineCollection(segs, colors=colour, alpha=alpha, linewidths=lw))
+            ax.add_collection(LineCollection(segs, colors=colour, alpha=alpha, linewidths=lw,
+                                             rasterized=True))
     for k in np.unique(pgbm.path_trajectory):
         p = pgbm.path[pgbm.path_trajectory == k]
         ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=0.6, alpha=0.6)
@@ -57,7 +70,7 @@ def render_preview(grid: OccupancyGrid, pgbm: PoseGraphMap, path: str | os.PathL
     counts = pgbm.constraint_counts()
     ax.set_title(title or (f"{pgbm.num_nodes} nodes, {len(pgbm.submaps)} submaps, "
                            f"{counts['INTRA_SUBMAP']} intra + {counts['INTER_SUBMAP']} inter "
-                           f"constraints"), fontsize=9)
+                           f"constraints") + drawn_note, fontsize=9)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_xlim(x0, x0 + w)

@@ -457,7 +457,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-outside", action="store_true",
                    help="cover free space outside the building too (no leak detection)")
     p.set_defaults(func=_cmd_ogm2pgbm)
+
+    # Subcommands that live with their subsystem: each module has register(subparsers), and
+    # its handlers take the parsed args and return an exit code.
+    import importlib
+
+    for module in _SUBCOMMAND_MODULES:
+        try:
+            mod = importlib.import_module(module, __package__)
+        except ModuleNotFoundError as e:
+            if e.name and e.name.startswith(__package__):  # subsystem not built yet
+                continue
+            raise
+        mod.register(sub)
     return parser
+
+
+# In --help order.
+_SUBCOMMAND_MODULES = (".bim.cli", ".sim.cli")
 
 
 def _enable_compilation_cache() -> None:
@@ -478,7 +495,7 @@ def _enable_compilation_cache() -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command in ("ogm2pgbm", "demo"):
+    if args.command != "map-info":
         _enable_compilation_cache()
     try:
         return int(args.func(args) or 0)

@@ -25,6 +25,7 @@ thinner than a cell; doing it per polygon is ~50x faster than walking every ray.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -208,12 +209,23 @@ SCAN_CHUNK = 256
 _SCAN_SCHEDULE = dict(rounds=((12, 3),), sub_rounds=((6, 2),), shrink=32)
 
 
+@functools.lru_cache(maxsize=1)
+def _jitted_cast():
+    """One jitted ray caster for all calls (so a second map of the same shape does not
+    compile again)."""
+    import jax
+
+    from ..sensors.raycast import cast_rays
+
+    return jax.jit(cast_rays, static_argnames=("max_range", "rounds", "sub_rounds", "shrink"))
+
+
 def simulate_scans(grid: OccupancyGrid, poses: np.ndarray, lidar: LidarSpec,
                    unknown: str = "pass") -> np.ndarray:
     """(N, B) float32 noise-free ranges of ``lidar`` at every pose (JAX, in fixed chunks)."""
     import jax
 
-    from ..sensors.raycast import cast_rays, ray_cast_map
+    from ..sensors.raycast import ray_cast_map
 
     poses = np.asarray(poses, np.float32).reshape(-1, 3)
     n = len(poses)
@@ -221,7 +233,7 @@ def simulate_scans(grid: OccupancyGrid, poses: np.ndarray, lidar: LidarSpec,
         return np.zeros((0, lidar.num_beams), np.float32)
     rcm = ray_cast_map(grid, unknown)
     angles = jax.numpy.asarray(lidar.angles, jax.numpy.float32)
-    cast = jax.jit(lambda r, p, a: cast_rays(r, p, a, float(lidar.range_max), **_SCAN_SCHEDULE))
+    cast = functools.partial(_jitted_cast(), max_range=float(lidar.range_max), **_SCAN_SCHEDULE)
     chunk = min(SCAN_CHUNK, n)
     pad = -n % chunk
     padded = np.concatenate([poses, np.repeat(poses[-1:], pad, axis=0)])

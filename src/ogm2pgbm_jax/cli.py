@@ -474,7 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # In --help order.
-_SUBCOMMAND_MODULES = (".bim.cli", ".sim.cli")
+_SUBCOMMAND_MODULES = (".bim.cli", ".sim.cli", ".filters.cli")
 
 
 def _enable_compilation_cache() -> None:

@@ -16,23 +16,29 @@ from .core import (
     start_grid,
     transform,
 )
-from .field import Field, distance_target, occupancy_target, sample
+from .field import Field, distance_target, occupancy_target, sample, surface_distance_target
+from .sensor import SensorFit, SensorModel, fit_sensor_model, sequence_log_likelihood
 
 __all__ = [
     "LOSSES",
     "AlignResult",
     "DeviationMap",
     "Field",
+    "SensorFit",
+    "SensorModel",
     "MapAlignment",
     "align_maps",
     "align_points",
     "deviation_map",
     "distance_target",
+    "fit_sensor_model",
     "occupancy_target",
     "occupied_points",
     "points_loss",
     "robust",
     "sample",
+    "sequence_log_likelihood",
     "start_grid",
+    "surface_distance_target",
     "transform",
 ]

@@ -49,6 +49,27 @@ def distance_target(grid: OccupancyGrid, max_dist: float = 2.0) -> Field:
                  jnp.float32(grid.resolution), jnp.float32(max_dist))
 
 
+def surface_distance_target(grid: OccupancyGrid, max_dist: float = 2.0) -> Field:
+    """Signed distance to the obstacle *surface*: positive outside obstacles, negative inside,
+    zero on the cell faces between them (cell centres hold +-(EDT to the other kind - half a
+    cell), so bilinear interpolation crosses zero at the faces); clamped to +-``max_dist``,
+    ``max_dist`` beyond the grid.  ``abs`` of it is the distance of a point to the nearest wall
+    surface from either side, which an unsigned distance field (zero everywhere inside a thick
+    wall) cannot give."""
+    if not max_dist > 0:
+        raise ParameterError(f"max_dist must be > 0 m, got {max_dist!r}")
+    occ = grid.occupied
+    if not occ.any():
+        raise ParameterError("target map has no occupied cell")
+    r = grid.resolution
+    outside = distance_field(grid) - 0.5 * r
+    inv = OccupancyGrid(np.where(occ, 0, 100).astype(np.int8), r, grid.origin)
+    inside = distance_field(inv) - 0.5 * r if (~occ).any() else np.full(grid.shape, max_dist)
+    signed = np.where(occ, -inside, outside).clip(-max_dist, max_dist).astype(np.float32)
+    return Field(jnp.asarray(signed), jnp.asarray(grid.origin, jnp.float32), jnp.float32(r),
+                 jnp.float32(max_dist))
+
+
 def occupancy_target(grid: OccupancyGrid, sigma: float = 0.1) -> Field:
     """A Gaussian-blurred occupancy (1 on walls, falling off with ``sigma`` metres); beyond the
     grid: 0.  For losses that reward overlap rather than penalise distance."""

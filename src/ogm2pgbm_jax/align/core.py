@@ -350,13 +350,19 @@ def deviation_map(source: OccupancyGrid, target: OccupancyGrid, pose: Any, scale
     """Compare the obstacles of ``source`` moved by ``(pose, scale)`` with ``target``."""
     from ..maps.distance import distance_field
 
-    pts = occupied_points(source)
-    params = np.r_[np.asarray(pose, np.float64), math.log(scale)]
-    moved = np.asarray(transform(jnp.asarray(params), jnp.asarray(pts)), np.float64)
-    rows, cols = target.world_to_cell(moved)
-    inside = (rows >= 0) & (rows < target.height) & (cols >= 0) & (cols < target.width)
-    src = np.zeros(target.shape, bool)
-    src[rows[inside], cols[inside]] = True
+    pose = np.asarray(pose, np.float64).reshape(3)
+    # Resample the source onto the target grid: each target cell centre, taken back into
+    # the source frame by the inverse similarity, reads the source cell it falls in.
+    rows, cols = np.mgrid[0:target.height, 0:target.width]
+    centres = target.cell_centers(rows.ravel(), cols.ravel())
+    c, s_ = math.cos(pose[2]), math.sin(pose[2])
+    rel = (centres - np.asarray(pose[:2])) / scale
+    back = np.stack([c * rel[:, 0] + s_ * rel[:, 1], -s_ * rel[:, 0] + c * rel[:, 1]], -1)
+    sr, sc = source.world_to_cell(back)
+    inside = (sr >= 0) & (sr < source.height) & (sc >= 0) & (sc < source.width)
+    src = np.zeros(target.height * target.width, bool)
+    src[inside] = source.occupied[sr[inside], sc[inside]]
+    src = src.reshape(target.shape)
     dist_target = distance_field(target)
     unexplained = src & (dist_target > tol)
     faces = target.occupied & (cv2.dilate(target.free.astype(np.uint8), np.ones((3, 3))) > 0)

@@ -1,0 +1,105 @@
+"""Levenberg-Marquardt for small dense robust least-squares problems, in JAX.
+
+Minimises ``sum_i rho(r_i(x))`` for a residual function ``r(x, *args) -> (M,)`` of a parameter
+vector ``x (N,)`` with a robust ``rho`` (``l2``, ``huber``, ``cauchy``; scale ``c``) by
+iteratively reweighted Gauss-Newton with Levenberg-Marquardt damping:
+
+    (J^T W J + lambda diag(J^T W J)) dx = -J^T W r,   W = diag(rho'(r) / r),
+
+accepting a step only when the robust cost falls (then ``lambda /= 3``, else ``lambda *= 10``,
+both through ``jnp.where``: no Python branch).  Iterations run in a ``lax.while_loop`` until the
+relative cost change and the step are below ``tol`` or ``max_iterations`` is reached.
+Jacobians come from ``jax.jacfwd`` unless a ``jacobian(x, *args) -> (M, N)`` is given.  The
+solver is a pure function of arrays: ``vmap`` it over many problems, ``jit`` it once.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+ROBUST = ("l2", "huber", "cauchy")
+
+
+class LMInfo(NamedTuple):
+    """cost: final robust cost; iterations: iterations run; converged: the tolerance test
+    passed (not only the iteration limit); initial_cost: cost at ``x0``."""
+
+    cost: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+    initial_cost: jax.Array
+
+
+def robust_cost(r: jax.Array, loss: str, c: Any) -> jax.Array:
+    """Per-residual robust cost (l2: r^2 / 2)."""
+    if loss == "l2":
+        return 0.5 * r * r
+    if loss == "huber":
+        a = jnp.abs(r)
+        return jnp.where(a <= c, 0.5 * r * r, c * (a - 0.5 * c))
+    if loss == "cauchy":
+        return 0.5 * c * c * jnp.log1p((r / c) ** 2)
+    raise ValueError(f"unknown robust loss {loss!r}; expected one of {ROBUST}")
+
+
+def robust_weight(r: jax.Array, loss: str, c: Any) -> jax.Array:
+    """rho'(r) / r, the IRLS weight."""
+    if loss == "l2":
+        return jnp.ones_like(r)
+    if loss == "huber":
+        return jnp.minimum(1.0, c / jnp.maximum(jnp.abs(r), 1e-30))
+    return 1.0 / (1.0 + (r / c) ** 2)
+
+
+def levenberg_marquardt(
+    residual_fn: Callable[..., jax.Array],
+    x0: jax.Array,
+    *args: Any,
+    loss: str = "l2",
+    scale: Any = 1.0,
+    max_iterations: int = 30,
+    tol: float = 1e-8,
+    lam0: float = 1e-3,
+    jacobian: Callable[..., jax.Array] | None = None,
+) -> tuple[jax.Array, LMInfo]:
+    """Solve ``min_x sum rho(residual_fn(x, *args))``; returns ``(x, LMInfo)``."""
+    if loss not in ROBUST:
+        raise ValueError(f"unknown robust loss {loss!r}; expected one of {ROBUST}")
+    jac = jacobian or jax.jacfwd(residual_fn)
+
+    def cost(x):
+        return jnp.sum(robust_cost(residual_fn(x, *args), loss, scale))
+
+    c0 = cost(x0)
+
+    def cond(state):
+        _, _, _, it, done = state
+        return (it < max_iterations) & ~done
+
+    def body(state):
+        x, lam, cur, it, _ = state
+        r = residual_fn(x, *args)
+        J = jac(x, *args)
+        w = robust_weight(r, loss, scale)
+        Jw = J * w[:, None]
+        H = Jw.T @ J
+        g = Jw.T @ r
+        D = jnp.diag(jnp.maximum(jnp.diag(H), 1e-12))
+        dx = -jnp.linalg.solve(H + lam * D, g)
+        cand = x + dx
+        new = cost(cand)
+        better = new < cur
+        x_next = jnp.where(better, cand, x)
+        small_step = jnp.linalg.norm(dx) <= tol * (jnp.linalg.norm(x) + tol)
+        small_change = better & (cur - new <= tol * jnp.maximum(cur, 1e-30))
+        flat = jnp.linalg.norm(g, ord=jnp.inf) <= 1e-14
+        done = small_step | small_change | flat
+        lam = jnp.clip(jnp.where(better, lam / 3.0, lam * 10.0), 1e-12, 1e12)
+        return x_next, lam, jnp.where(better, new, cur), it + 1, done
+
+    init = (x0, jnp.asarray(lam0, x0.dtype), c0, jnp.asarray(0), jnp.asarray(False))
+    x, _, c, it, done = jax.lax.while_loop(cond, body, init)
+    return x, LMInfo(c, it, done, c0)

@@ -64,8 +64,12 @@ def levenberg_marquardt(
     tol: float = 1e-8,
     lam0: float = 1e-3,
     jacobian: Callable[..., jax.Array] | None = None,
+    normal_equations: Callable[..., tuple[jax.Array, jax.Array]] | None = None,
 ) -> tuple[jax.Array, LMInfo]:
-    """Solve ``min_x sum rho(residual_fn(x, *args))``; returns ``(x, LMInfo)``."""
+    """Solve ``min_x sum rho(residual_fn(x, *args))``; returns ``(x, LMInfo)``.
+
+    ``normal_equations(x, r, w, *args) -> (J^T W J, J^T W r)`` may replace the dense
+    Jacobian for structured problems (block-sparse Jacobians assemble H block by block)."""
     if loss not in ROBUST:
         raise ValueError(f"unknown robust loss {loss!r}; expected one of {ROBUST}")
     jac = jacobian or jax.jacfwd(residual_fn)
@@ -82,11 +86,14 @@ def levenberg_marquardt(
     def body(state):
         x, lam, cur, it, _ = state
         r = residual_fn(x, *args)
-        J = jac(x, *args)
         w = robust_weight(r, loss, scale)
-        Jw = J * w[:, None]
-        H = Jw.T @ J
-        g = Jw.T @ r
+        if normal_equations is not None:
+            H, g = normal_equations(x, r, w, *args)
+        else:
+            J = jac(x, *args)
+            Jw = J * w[:, None]
+            H = Jw.T @ J
+            g = Jw.T @ r
         D = jnp.diag(jnp.maximum(jnp.diag(H), 1e-12))
         dx = -jnp.linalg.solve(H + lam * D, g)
         cand = x + dx

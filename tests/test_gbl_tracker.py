@@ -1,0 +1,75 @@
+"""Sliding-window tracking on a PGBM: a synthetic drive through the built-in office."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ogm2pgbm_jax as og
+from ogm2pgbm_jax import se2
+from ogm2pgbm_jax.errors import ParameterError
+from ogm2pgbm_jax.gbl.tracker import GBLConfig, make_tracker, probability_field, scan_points
+
+
+@pytest.fixture(scope="module")
+def drive():
+    grid = og.builtin_map()
+    pgbm = og.ogm_to_pgbm(grid)
+    lidar = og.LidarSpec()
+    rng = np.random.default_rng(0)
+    truth = pgbm.path[:800:2]                      # 10 cm steps along the coverage walk
+    ranges = np.asarray(og.cast_rays(grid, truth, lidar.angles, lidar.range_max))
+    ranges = np.where(ranges < lidar.range_max, ranges + rng.normal(0, 0.02, ranges.shape), np.inf)
+    inc = se2.between(truth[:-1], truth[1:])
+    noisy = inc * (1 + rng.normal(0, 0.05, inc.shape)) + rng.normal(0, 0.005, inc.shape)
+    odom = [np.zeros(3)]
+    for d in noisy:
+        odom.append(se2.compose(odom[-1], d))
+    pts, valid = scan_points(ranges, lidar.angles, lidar.range_min, lidar.range_max, 360)
+    return grid, pgbm, truth, np.asarray(odom), pts, valid
+
+
+def rmse(est, truth, skip=20):
+    e = np.hypot(*(np.asarray(est)[skip:, :2] - truth[skip:, :2]).T)
+    return float(np.sqrt(np.mean(e ** 2))), float(e.max())
+
+
+def test_tracks_a_drive_far_better_than_odometry(drive):
+    _, pgbm, truth, odom, pts, valid = drive
+    track = make_tracker(probability_field(pgbm), GBLConfig())
+    init = truth[0] + np.array([0.2, -0.2, 0.1])
+    est, info = track(jnp.asarray(init, jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
+                      jnp.asarray(odom, jnp.float32))
+    t_rmse, t_max = rmse(est, truth)
+    dead = se2.compose(np.broadcast_to(truth[0], odom.shape), odom)
+    o_rmse, _ = rmse(dead, truth)
+    assert t_rmse < 0.03 and t_max < 0.5     # the issue's divergence rule: never 0.5 m off
+    assert o_rmse > 5 * t_rmse
+    yaw = np.degrees(np.abs(se2.wrap_angle(np.asarray(est)[20:, 2] - truth[20:, 2])))
+    assert np.sqrt(np.mean(yaw ** 2)) < 0.5
+    assert np.asarray(info.node).sum() > 50
+    # Deterministic.
+    again, _ = track(jnp.asarray(init, jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
+                     jnp.asarray(odom, jnp.float32))
+    assert np.array_equal(np.asarray(est), np.asarray(again))
+
+
+def test_distance_field_mode_and_vmap_over_starts(drive):
+    grid, pgbm, truth, odom, pts, valid = drive
+    from ogm2pgbm_jax.align import distance_target
+
+    track = make_tracker(distance_target(grid, 1.0), GBLConfig(window=5), mode="distance")
+    rng = np.random.default_rng(1)
+    starts = truth[0] + np.c_[rng.uniform(-0.2, 0.2, (3, 2)), rng.uniform(-0.1, 0.1, 3)]
+    batched = jax.vmap(track, in_axes=(0, None, None, None))
+    est, _ = batched(jnp.asarray(starts, jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
+                     jnp.asarray(odom, jnp.float32))
+    for e in np.asarray(est):
+        assert rmse(e, truth)[0] < 0.05
+
+
+def test_bad_window_is_an_error():
+    with pytest.raises(ParameterError, match="window"):
+        GBLConfig(window=0)

@@ -60,7 +60,9 @@ def test_distance_field_mode_and_vmap_over_starts(drive):
     grid, pgbm, truth, odom, pts, valid = drive
     from ogm2pgbm_jax.align import distance_target
 
-    track = make_tracker(distance_target(grid, 1.0), GBLConfig(window=5), mode="distance")
+    # Under vmap every lax.cond runs both branches: keep the global search out of it.
+    track = make_tracker(distance_target(grid, 1.0), GBLConfig(window=5, relocalize=False),
+                         mode="distance")
     rng = np.random.default_rng(1)
     starts = truth[0] + np.c_[rng.uniform(-0.2, 0.2, (3, 2)), rng.uniform(-0.1, 0.1, 3)]
     batched = jax.vmap(track, in_axes=(0, None, None, None))
@@ -73,3 +75,30 @@ def test_distance_field_mode_and_vmap_over_starts(drive):
 def test_bad_window_is_an_error():
     with pytest.raises(ParameterError, match="window"):
         GBLConfig(window=0)
+
+
+def test_kidnapped_robot_is_detected_and_relocalized():
+    grid = og.builtin_map()
+    pgbm = og.ogm_to_pgbm(grid)
+    lidar = og.LidarSpec()
+    rng = np.random.default_rng(3)
+    a = pgbm.path[0:400:2]
+    b = pgbm.path[2000:2400:2]     # far away along the walk
+    assert np.hypot(*(a[-1, :2] - b[0, :2])) > 3.0
+    truth = np.concatenate([a, b])
+    ranges = np.asarray(og.cast_rays(grid, truth, lidar.angles, lidar.range_max))
+    ranges = np.where(ranges < lidar.range_max, ranges + rng.normal(0, 0.02, ranges.shape), np.inf)
+    inc = se2.between(truth[:-1], truth[1:])
+    inc[len(a) - 1] = [0.1, 0.0, 0.0]           # odometry knows nothing of the jump
+    odom = [np.zeros(3)]
+    for d in inc * (1 + rng.normal(0, 0.03, inc.shape)):
+        odom.append(se2.compose(odom[-1], d))
+    pts, valid = scan_points(ranges, lidar.angles, lidar.range_min, lidar.range_max, 360)
+    track = make_tracker(probability_field(pgbm), GBLConfig())
+    est, info = track(jnp.asarray(truth[0], jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
+                      jnp.asarray(np.asarray(odom), jnp.float32))
+    err = np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T)
+    reloc = np.flatnonzero(np.asarray(info.relocalized))
+    assert err[: len(a)].max() < 0.3 and not (reloc < len(a)).any()   # no false alarm before
+    assert len(reloc) >= 1 and reloc[0] - len(a) <= 20                 # detected within 2 m
+    assert err[reloc[0] + 5:].max() < 0.3                              # and tracked after

@@ -15,9 +15,15 @@ Levenberg-Marquardt (:func:`~ogm2pgbm_jax.gbl.lm.levenberg_marquardt`) solves th
 * a **prior** on the oldest node, carried over from its estimate when the node before it left
   the window.
 
+When the score of ``fail_nodes`` consecutive nodes stays below ``fail_ratio`` times the
+typical score (an exponential average over good nodes), the tracker is lost: a **global
+search** scores poses on a grid over the whole free space (coarse, on a strongly max-filtered
+map), refines the best ones with the correlative matcher, and restarts the window there.
+
 Everything is fixed-shape (the window is a ring of ``window`` slots with a validity mask), so
 one compiled function tracks any sequence of the same shape, and ``vmap`` runs many starts
-or sequences together.
+or sequences together (under ``vmap`` both sides of every ``lax.cond`` run, so batched
+tracking should switch ``relocalize`` off).
 """
 
 from __future__ import annotations
@@ -58,6 +64,15 @@ class GBLConfig:
     csm_xy_step: float = 0.05
     csm_yaw_deg: float = 4.0
     csm_yaw_step_deg: float = 1.0
+    # failure detection and relocalization
+    relocalize: bool = True
+    fail_ratio: float = 0.7           # a node fails when its score < fail_ratio * typical score
+    fail_nodes: int = 3               # consecutive failed nodes before a global search
+    score_memory: float = 0.9         # exponential average of the scores of good nodes
+    reloc_xy: float = 0.3             # global search grid over the free space (m)
+    reloc_yaw_deg: float = 10.0
+    reloc_points: int = 90
+    reloc_top: int = 32               # coarse candidates refined by the correlative matcher
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -122,12 +137,14 @@ def scan_points(ranges: np.ndarray, angles: np.ndarray, range_min: float, range_
 
 class TrackInfo(NamedTuple):
     """Per scan: node (a node was added), score (mean probability / closeness of the node's
-    points after the solve), cost (LM), iterations (LM)."""
+    points after the solve), cost (LM), iterations (LM), relocalized (a global search reset
+    the window at this scan)."""
 
     node: jax.Array
     score: jax.Array
     cost: jax.Array
     iterations: jax.Array
+    relocalized: jax.Array
 
 
 def _move(pose, pts):
@@ -187,6 +204,49 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
         penalty = 1e-3 * jnp.hypot(candidates[:, 0], candidates[:, 1]) + 1e-3 * jnp.abs(candidates[:, 2])
         return poses[jnp.argmax(scores - penalty)]
 
+    # Global search: poses on a grid over the free space x yaws, scored coarsely on a strongly
+    # max-filtered field with a subset of the points; the best are refined by the correlative
+    # matcher on the usual window.
+    free = (vals < 0.3) if mode == "probability" else (vals > 0.3)
+    step_cells = max(1, int(round(cfg.reloc_xy / float(field.resolution))))
+    rr, cc = np.nonzero(free[::step_cells, ::step_cells])
+    rr, cc = rr * step_cells, cc * step_cells
+    if len(rr) == 0:
+        rr, cc = np.nonzero(free)
+    ox, oy = float(field.origin[0]), float(field.origin[1])
+    res = float(field.resolution)
+    cand_xy = np.c_[ox + (cc + 0.5) * res, oy + (rr + 0.5) * res]
+    yaws = np.radians(np.arange(-180.0, 180.0, cfg.reloc_yaw_deg))
+    gxy = np.repeat(cand_xy, len(yaws), axis=0)
+    global_cands = jnp.asarray(np.c_[gxy, np.tile(yaws, len(cand_xy))], jnp.float32)
+    kc = 2 * step_cells + 1
+    coarse_vals = cv2.dilate(vals, np.ones((kc, kc), np.uint8)) if mode == "probability" else \
+        cv2.erode(vals, np.ones((kc, kc), np.uint8))
+    coarse_field = field._replace(values=jnp.asarray(coarse_vals))
+    n_ref = int(round(cfg.reloc_xy / cfg.csm_xy_step / 2))
+    rxy = np.arange(-n_ref, n_ref + 1) * cfg.csm_xy_step
+    n_ryaw = int(round(cfg.reloc_yaw_deg / 2 / cfg.csm_yaw_step_deg))
+    ryaw = np.radians(np.arange(-n_ryaw, n_ryaw + 1) * cfg.csm_yaw_step_deg)
+    fx, fy, fyaw = np.meshgrid(rxy, rxy, ryaw, indexing="ij")
+    fine_cands = jnp.asarray(np.c_[fx.ravel(), fy.ravel(), fyaw.ravel()], jnp.float32)
+    top = min(cfg.reloc_top, len(global_cands))
+
+    def global_search(pts, valid):
+        b = pts.shape[0]
+        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(cfg.reloc_points, b)).round().astype(int)))
+        ps, vs = pts[sub], valid[sub]
+        coarse = jax.vmap(lambda q: score(coarse_field, q, ps, vs))(global_cands)
+        _, best = jax.lax.top_k(coarse, top)
+
+        def refine(q):
+            poses = se2.compose(q[None], fine_cands)
+            sc = jax.vmap(lambda r: score(csm_field, r, pts, valid))(poses)
+            i = jnp.argmax(sc)
+            return poses[i], score(field, poses[i], pts, valid)
+
+        poses, scores = jax.vmap(refine)(global_cands[best])
+        return poses[jnp.argmax(scores)]
+
     def solve(win_pose, win_pts, win_valid, win_odom, slot_ok, prior):
         use = win_valid & slot_ok[:, None]
         meas = se2.between(win_odom[:-1], win_odom[1:])
@@ -234,7 +294,8 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
         return x.reshape(K, 3), info
 
     def step(state, inp):
-        win_pose, win_pts, win_valid, win_odom, slot_ok, prior, last_pose, last_odom = state
+        (win_pose, win_pts, win_valid, win_odom, slot_ok, prior, last_pose, last_odom,
+         typical, bad) = state
         pts, valid, odom = inp
         pred = se2.compose(last_pose, se2.between(last_odom, odom))
         delta = se2.between(last_odom, odom)
@@ -254,16 +315,33 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
             sol, info = solve(wp, wpts, wv, wo, ok, new_prior)
             est = sol[-1]
             sc = score(field, est, pts, valid)
-            return ((sol, wpts, wv, wo, ok, new_prior, est, odom),
-                    (est, sc.astype(jnp.float32), info.cost.astype(jnp.float32),
-                     info.iterations.astype(jnp.int32)))
+            failed = sc < cfg.fail_ratio * typical
+            new_bad = jnp.where(failed, bad + 1, 0)
+            new_typical = jnp.where(failed | jnp.isnan(typical), jnp.where(jnp.isnan(typical), sc, typical),
+                                    cfg.score_memory * typical + (1 - cfg.score_memory) * sc)
+            out = ((sol, wpts, wv, wo, ok, new_prior, est, odom, new_typical, new_bad),
+                   (est, sc.astype(jnp.float32), info.cost.astype(jnp.float32),
+                    info.iterations.astype(jnp.int32), jnp.asarray(False)))
+            if not cfg.relocalize:
+                return out
+
+            def reset(_):
+                pose = global_search(pts, valid)
+                sc2 = score(field, pose, pts, valid)
+                st = (jnp.tile(pose, (K, 1)), wpts, wv, jnp.tile(odom, (K, 1)),
+                      jnp.zeros(K, bool).at[-1].set(True), pose, pose, odom, sc2, jnp.int32(0))
+                return st, (pose, sc2.astype(jnp.float32), jnp.float32(0.0), jnp.int32(0),
+                            jnp.asarray(True))
+
+            return jax.lax.cond(new_bad >= cfg.fail_nodes, reset, lambda _: out, None)
 
         def predict(_):
             # Between nodes: odometry from the last node; the state stays.
-            return state, (pred, jnp.float32(jnp.nan), jnp.float32(0.0), jnp.int32(0))
+            return state, (pred, jnp.float32(jnp.nan), jnp.float32(0.0), jnp.int32(0),
+                           jnp.asarray(False))
 
-        new_state, (est, sc, cost, its) = jax.lax.cond(is_node, add_node, predict, None)
-        return new_state, (est, TrackInfo(is_node, sc, cost, its))
+        new_state, (est, sc, cost, its, reloc) = jax.lax.cond(is_node, add_node, predict, None)
+        return new_state, (est, TrackInfo(is_node, sc, cost, its, reloc))
 
     @jax.jit
     def track(init_pose, points, valid, odom):
@@ -271,7 +349,7 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
         init_pose = jnp.asarray(init_pose, jnp.float32)
         state = (jnp.tile(init_pose, (K, 1)), jnp.zeros((K, p, 2), jnp.float32),
                  jnp.zeros((K, p), bool), jnp.tile(odom[0], (K, 1)), jnp.zeros(K, bool),
-                 init_pose, init_pose, odom[0])
+                 init_pose, init_pose, odom[0], jnp.float32(jnp.nan), jnp.int32(0))
         _, (poses, info) = jax.lax.scan(step, state, (points, valid, odom))
         return poses, info
 

@@ -31,34 +31,18 @@ import numpy as np
 from .. import se2
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid
+from ..gbl.lm import levenberg_marquardt
+from ..robust import ROBUST, robust_cost
 from .field import Field, distance_target, sample
 
-LOSSES = ("l2", "huber", "cauchy", "geman_mcclure")
+LOSSES = ROBUST
 
 
 def robust(d: jax.Array, kind: str, c: float | jax.Array) -> jax.Array:
     """Robust penalty of residuals ``d`` with scale ``c`` (metres)."""
-    if kind == "l2":
-        return 0.5 * d * d
-    if kind == "huber":
-        a = jnp.abs(d)
-        return jnp.where(a <= c, 0.5 * d * d, c * (a - 0.5 * c))
-    if kind == "cauchy":
-        return 0.5 * c * c * jnp.log1p((d / c) ** 2)
-    if kind == "geman_mcclure":
-        return 0.5 * d * d / (1.0 + (d / c) ** 2)
-    raise ParameterError(f"unknown loss {kind!r}; expected one of {LOSSES}")
-
-
-def _irls_weight(d: jax.Array, kind: str, c: float | jax.Array) -> jax.Array:
-    """rho'(d) / d: the weight of a residual in iteratively reweighted least squares."""
-    if kind == "l2":
-        return jnp.ones_like(d)
-    if kind == "huber":
-        return jnp.minimum(1.0, c / jnp.maximum(jnp.abs(d), 1e-12))
-    if kind == "cauchy":
-        return 1.0 / (1.0 + (d / c) ** 2)
-    return 1.0 / (1.0 + (d / c) ** 2) ** 2  # geman_mcclure
+    if kind not in LOSSES:
+        raise ParameterError(f"unknown loss {kind!r}; expected one of {LOSSES}")
+    return robust_cost(d, kind, c)
 
 
 def transform(params: jax.Array, points: jax.Array) -> jax.Array:
@@ -115,42 +99,24 @@ def _first_order(optimizer: Any, steps: int, loss: str, with_scale: bool) -> Cal
     return fn
 
 
-@jax.jit
-def _lm(params0, points, weights, field, c, loss_id, with_scale, iterations_mask):
-    """Levenberg-Marquardt (IRLS Gauss-Newton with damping) on the robust loss; the number
-    of iterations is ``iterations_mask.shape[0]`` (static through the shape)."""
-    kinds = LOSSES
+@functools.partial(jax.jit, static_argnames=("loss", "with_scale", "iterations"))
+def _lm(params0, points, weights, field, c, loss, with_scale, iterations):
+    """Levenberg-Marquardt refinement of one transform with the graph-based localizer's
+    solver (:func:`~ogm2pgbm_jax.gbl.lm.levenberg_marquardt`) on per-point residuals
+    ``sqrt(w_i / mean w) * f(T p_i)`` (exactly the alignment loss for equal weights; the scale
+    stays fixed unless ``with_scale``)."""
+    sw = jnp.sqrt(weights / jnp.maximum(jnp.mean(weights), 1e-12))
+    fixed = params0[3]
 
-    def residuals(p):
-        return sample(field, transform(p, points))
+    def residuals(x):
+        p = jnp.concatenate([x[:3], (x[3:] if with_scale else fixed[None])])
+        return sw * sample(field, transform(p, points))
 
-    def total(p):
-        d = residuals(p)
-        vals = jnp.stack([robust(d, k, c) for k in kinds])[loss_id]
-        return jnp.sum(weights * vals) / jnp.maximum(jnp.sum(weights), 1e-12)
-
-    free = jnp.array([1.0, 1.0, 1.0, 0.0]) + jnp.array([0.0, 0.0, 0.0, 1.0]) * with_scale
-
-    def body(carry, _):
-        p, lam, cur = carry
-        d = residuals(p)
-        jac = jax.jacfwd(residuals)(p) * free                    # (N, 4)
-        w = weights * jnp.stack([_irls_weight(d, k, c) for k in kinds])[loss_id]
-        h = (jac * w[:, None]).T @ jac
-        g = (jac * w[:, None]).T @ d
-        damp = lam * (jnp.diag(h) + 1e-9) + (1.0 - free) * 1.0
-        step = -jnp.linalg.solve(h + jnp.diag(damp), g) * free
-        cand = p + step
-        new = total(cand)
-        better = new < cur
-        p = jnp.where(better, cand, p)
-        lam = jnp.where(better, lam * 0.3, lam * 10.0)
-        cur = jnp.where(better, new, cur)
-        return (p, jnp.clip(lam, 1e-9, 1e9), cur), cur
-
-    (p, _, cur), history = jax.lax.scan(body, (params0, jnp.float32(1e-3), total(params0)),
-                                        iterations_mask)
-    return p, cur, history
+    x0 = params0 if with_scale else params0[:3]
+    x, info = levenberg_marquardt(residuals, x0, loss=loss, scale=c, max_iterations=iterations,
+                                  tol=1e-7)
+    p = jnp.concatenate([x[:3], (x[3:] if with_scale else fixed[None])])
+    return p, info.cost, info
 
 
 # --------------------------------------------------------------------------------------
@@ -165,7 +131,7 @@ class AlignResult:
         scale: its scale (1 unless estimated).
         loss: final loss of the best start.
         history: (steps, K) loss of every start at every first-order step.
-        lm_history: (iterations,) loss during the Levenberg-Marquardt refinement.
+        lm_history: robust cost before and after each Levenberg-Marquardt stage.
         starts, finals: (K, 4) initial and final params ``(x, y, yaw, log s)`` of every start.
         final_losses: (K,) loss of every start after the first-order stage.
         best: index of the start that was refined.
@@ -289,11 +255,12 @@ def align_points(
         # near walls stop pulling once the fit is close).
         hists = []
         for scale in (loss_scale, refine_scale or loss_scale / 4):
-            params, cur, h = _lm(params, pts_j, w_j, field, jnp.float32(scale),
-                                 LOSSES.index(loss), jnp.float32(with_scale),
-                                 jnp.zeros(max(1, lm_iterations)))
-            hists.append(np.asarray(h))
-        loss_value, lm_hist = float(cur), np.concatenate(hists)
+            params, cur, info = _lm(params, pts_j, w_j, field, jnp.float32(scale), loss,
+                                    bool(with_scale), max(1, lm_iterations))
+            hists.append([float(info.initial_cost), float(cur)])
+        # The LM cost is a sum over points; report the alignment loss (a mean) itself.
+        loss_value = float(points_loss(params, pts_j, w_j, field, loss, jnp.float32(scale)))
+        lm_hist = np.asarray(hists, np.float64).ravel()
     params = np.asarray(params, np.float64)
     return AlignResult(
         pose=np.array([params[0], params[1], float(se2.wrap_angle(params[2]))]),

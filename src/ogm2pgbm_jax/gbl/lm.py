@@ -1,7 +1,7 @@
 """Levenberg-Marquardt for small dense robust least-squares problems, in JAX.
 
 Minimises ``sum_i rho(r_i(x))`` for a residual function ``r(x, *args) -> (M,)`` of a parameter
-vector ``x (N,)`` with a robust ``rho`` (``l2``, ``huber``, ``cauchy``; scale ``c``) by
+vector ``x (N,)`` with a robust ``rho`` (``l2``, ``huber``, ``cauchy``, ``geman_mcclure``; scale ``c``; see :mod:`ogm2pgbm_jax.robust`) by
 iteratively reweighted Gauss-Newton with Levenberg-Marquardt damping:
 
     (J^T W J + lambda diag(J^T W J)) dx = -J^T W r,   W = diag(rho'(r) / r),
@@ -20,7 +20,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-ROBUST = ("l2", "huber", "cauchy")
+from ..robust import ROBUST, robust_cost, robust_weight
 
 
 class LMInfo(NamedTuple):
@@ -31,27 +31,6 @@ class LMInfo(NamedTuple):
     iterations: jax.Array
     converged: jax.Array
     initial_cost: jax.Array
-
-
-def robust_cost(r: jax.Array, loss: str, c: Any) -> jax.Array:
-    """Per-residual robust cost (l2: r^2 / 2)."""
-    if loss == "l2":
-        return 0.5 * r * r
-    if loss == "huber":
-        a = jnp.abs(r)
-        return jnp.where(a <= c, 0.5 * r * r, c * (a - 0.5 * c))
-    if loss == "cauchy":
-        return 0.5 * c * c * jnp.log1p((r / c) ** 2)
-    raise ValueError(f"unknown robust loss {loss!r}; expected one of {ROBUST}")
-
-
-def robust_weight(r: jax.Array, loss: str, c: Any) -> jax.Array:
-    """rho'(r) / r, the IRLS weight."""
-    if loss == "l2":
-        return jnp.ones_like(r)
-    if loss == "huber":
-        return jnp.minimum(1.0, c / jnp.maximum(jnp.abs(r), 1e-30))
-    return 1.0 / (1.0 + (r / c) ** 2)
 
 
 def levenberg_marquardt(

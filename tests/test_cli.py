@@ -90,8 +90,14 @@ def test_demo_writes_its_files(tmp_path):
     assert summary["num_scans"] == 5 and summary["num_beams"] == 90
     scans = np.load(out / "scans.npz")
     assert scans["ranges"].shape == (5, 90)
-    assert og.load_map(out / "map.yaml") == og.builtin_map()
+    # The default building: the synthetic office, IFC -> merged storey map.
+    merged = og.load_map(out / "storeys" / "merged.yaml")
+    assert og.load_map(out / "map.yaml") == merged
     assert (out / "preview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    pgbm = og.load_pgbm(out / "map.pgbm")
+    assert pgbm.num_nodes == summary["pgbm"]["nodes"] > 0
+    for name in ("map.pbstream", "map.bag", "pgbm.png", "synthetic_office.ifc"):
+        assert (out / name).stat().st_size > 0
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
 
 

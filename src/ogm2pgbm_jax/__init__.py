@@ -3,6 +3,8 @@ localization in them.  This module only re-exports the public API."""
 
 from __future__ import annotations
 
+__version__ = "0.1.0"  # first: submodules read it while the package initialises
+
 from .errors import MapError, Ogm2PgbmError, ParameterError
 from .maps import (
     OccupancyGrid,
@@ -14,13 +16,18 @@ from .maps import (
     world_to_grid,
 )
 from . import se2
+from .bim import LIDAR_HEIGHT, IfcMaps, StoreyMap, ifc_to_maps, synthetic_office
 from .pgbm import PgbmConfig, PoseGraphMap, Submap, load_pgbm, ogm_to_pgbm, save_pgbm
 from .sensors import RayCastMap, cast_rays, ray_cast_map
 from .sensors.lidar import LidarSpec
 
-__version__ = "0.1.0"
 
 __all__ = [
+    "IfcMaps",
+    "LIDAR_HEIGHT",
+    "StoreyMap",
+    "ifc_to_maps",
+    "synthetic_office",
     "LidarSpec",
     "MapError",
     "OccupancyGrid",

@@ -118,8 +118,10 @@ def run_demo(
     max_range: float = 10.0,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """Map -> ROS files -> distance field -> simulated LiDAR scans (JAX) -> preview, then the
-    pose-graph map of the same map (``ogm2pgbm`` with its defaults).
+    """IFC -> OGM -> ROS files -> distance field -> simulated LiDAR scans (JAX) -> preview, then
+    the pose-graph map of the same map (``ogm2pgbm`` with its defaults).  Without ``map_path``
+    the building is the built-in synthetic office (``bim.synthetic_office``), cut per storey
+    and merged (``storeys/`` holds the per-storey maps and previews).
 
     Writes ``map.pgm`` / ``map.yaml``, ``scans.npz`` (poses, angles, ranges),
     ``preview.png``, ``map.pgbm``, ``map.pbstream``, ``map.bag`` (ROS 1), ``pgbm.png`` and
@@ -135,10 +137,20 @@ def run_demo(
         raise ParameterError("--poses and --beams must be at least 1")
     if not max_range > 0 or not 0 < fov_deg <= 360:
         raise ParameterError("--max-range must be > 0 m and --fov in (0, 360] degrees")
-    grid = load_map(map_path) if map_path else builtin_map()
-    name = str(map_path) if map_path else "built-in office map"
-    _progress(f"[1/5] map: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
     out_dir.mkdir(parents=True, exist_ok=True)
+    if map_path:
+        grid = load_map(map_path)
+        name = str(map_path)
+    else:
+        # The tool's default building: the synthetic split-level office, IFC -> OGM.
+        from .bim import ifc_to_maps, synthetic_office
+
+        ifc = synthetic_office(out_dir / "synthetic_office.ifc")
+        maps = ifc_to_maps(ifc, merge=True)
+        maps.write(out_dir / "storeys", preview=True)
+        grid = maps.merged
+        name = f"{ifc.name} (IFC -> OGM, storeys merged)"
+    _progress(f"[1/5] map: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
     save_map(grid, out_dir / "map.yaml")
 
     _progress("[2/5] distance field")
@@ -168,7 +180,7 @@ def run_demo(
     _preview(grid, poses, angles, ranges, max_range, out_dir / "preview.png")
 
     _progress("[5/5] pose-graph map (ogm2pgbm)")
-    pg = run_ogm2pgbm(map_path, out_dir / "map.pgbm", out_dir / "map.pbstream",
+    pg = run_ogm2pgbm(out_dir / "map.yaml", out_dir / "map.pgbm", out_dir / "map.pbstream",
                       out_dir / "map.bag", out_dir / "pgbm.png")
     summary = {
         "version": __version__,
@@ -186,8 +198,9 @@ def run_demo(
         "device": str(jax.devices()[0]),
         "pgbm": {k: pg[k] for k in ("nodes", "submaps", "constraints", "path_length_m",
                                     "coverage", "time_s")},
-        "files": ["map.yaml", "map.pgm", "scans.npz", "summary.json", "preview.png",
-                  "map.pgbm", "map.pbstream", "map.bag", "pgbm.png"],
+        "files": ([] if map_path else ["synthetic_office.ifc", "storeys/"])
+        + ["map.yaml", "map.pgm", "scans.npz", "summary.json", "preview.png",
+           "map.pgbm", "map.pbstream", "map.bag", "pgbm.png"],
     }
     write_text_atomic(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
@@ -400,18 +413,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "demo",
-        help="run the current pipeline on the built-in map (or yours)",
+        help="run the current pipeline on the built-in building (or your map)",
         description=(
-            "The most complete pipeline so far: load a map (default: the built-in office map), "
-            "write it as map.yaml + map.pgm, compute its distance field, simulate LiDAR scans "
-            "at random free poses with the JAX ray caster, and write scans.npz, summary.json "
-            "and preview.png to OUTDIR."
+            "The most complete pipeline so far: write the built-in synthetic office as IFC and "
+            "cut it into per-storey occupancy grid maps (merged into one), or load MAP.yaml; "
+            "write it as map.yaml + map.pgm, simulate LiDAR scans at random free poses with "
+            "the JAX ray caster (scans.npz, preview.png), and build its pose-graph map "
+            "(map.pgbm, map.pbstream, map.bag, pgbm.png); summary.json sums it up. All in OUTDIR."
         ),
     )
     p.add_argument("-o", "--output", default="demo_out", metavar="OUTDIR",
                    help="output folder (default: demo_out)")
     p.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
-                   help="a map_server YAML instead of the built-in map")
+                   help="a map_server YAML instead of the built-in synthetic building")
     p.add_argument("--poses", type=int, default=200, help="number of scans (default 200)")
     p.add_argument("--beams", type=int, default=1081,
                    help="beams per scan (default 1081, the Hokuyo UST-10LX)")

@@ -1,0 +1,327 @@
+"""Particle filters: likelihood-field weighting, one AMCL step for 30 seeds, whole sequences.
+
+    python benchmarks/bench_filters.py [--repeats 7] [--skip-sequences] [--accuracy OUTDIR]
+
+1. likelihood-field weighting of 10,000 particles x 100 beams: ns per particle x beam, JAX
+   against the vectorised numpy port of nav2's model (tests/reference/nav2_laser_ref.py);
+2. one AMCL update (nav2 defaults: 2,000 particles, 61 of the Hokuyo's 1081 beams) for 30
+   seeds at once, per seed, against the numpy port of one update (motion, likelihood
+   field, multinomial resampling with nav2's KLD rule, statistics) for one seed;
+3. AMCL (2,000 particles, nav2 defaults) over a 120 s sequence for 30 seeds, wall time
+   with and without compilation; GMCL with all filters on (2,000 particles) on the same
+   sequence, and the GMCL / AMCL ratio.  The sequence is the simulator's world ``empty`` of
+   the paper's office (../shared/data) when available, else a synthetic one in the built-in
+   office map (both 40 Hz, 1081 beams).
+
+JAX and numpy timings are interleaved (repeat: JAX, numpy, JAX, numpy, ...) and reported as
+min / median, with the load average before and after: the machine may be shared.
+
+``--accuracy OUTDIR`` instead simulates the paper's six sequences (world empty / reality /
+disaster, without and with humans, 120 s) and runs AMCL and GMCL with the paper's settings
+(configs/amcl_paper.yaml, configs/gmcl_paper.yaml), 30 seeds, pose tracking and global
+localization, plus a 5 m kidnapping in world empty; prints the table and writes
+OUTDIR/accuracy.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _harness import SHARED, header  # noqa: E402
+from reference import nav2_laser_ref, nav2_pf_ref  # noqa: E402
+
+import ogm2pgbm_jax as og  # noqa: E402
+from ogm2pgbm_jax import filters  # noqa: E402
+from ogm2pgbm_jax.filters import sensor  # noqa: E402
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+OFFICE = SHARED / "maps" / "ogm2pgbm_office" / "OGM_empty.yaml"
+
+
+def load() -> str:
+    a, b, c = os.getloadavg()
+    return f"load average {a:.2f} {b:.2f} {c:.2f} on {os.cpu_count()} cores"
+
+
+def interleaved(fns: dict, repeats: int) -> dict[str, list[float]]:
+    """Time each function ``repeats`` times, round-robin; the first (JIT) call is not timed."""
+    for fn in fns.values():
+        jax.block_until_ready(fn())
+    out = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            out[k].append(time.perf_counter() - t0)
+    return out
+
+
+def fmt(ts: list[float], scale: float, unit: str, digits: int = 2) -> str:
+    return f"min {min(ts) * scale:.{digits}f} / median {statistics.median(ts) * scale:.{digits}f} {unit}"
+
+
+def random_particles(grid, n, rng):
+    free = np.argwhere(grid.free)
+    cells = free[rng.integers(0, len(free), n)]
+    xy = grid.cell_centers(cells[:, 0], cells[:, 1]) + rng.uniform(-0.5, 0.5, (n, 2)) * grid.resolution
+    return np.c_[xy, rng.uniform(-np.pi, np.pi, n)].astype(np.float32)
+
+
+def bench_likelihood_field(grid, repeats: int) -> None:
+    n, b = 10_000, 100
+    rng = np.random.default_rng(0)
+    particles = random_particles(grid, n, rng)
+    lidar = og.LidarSpec.from_fov(b, 270.0, 10.0, range_min=0.06)
+    ranges = rng.uniform(0.2, 9.9, b).astype(np.float32)
+    params = sensor.LaserParams(laser_likelihood_max_dist=2.0)
+    lmap = sensor.laser_map(grid)
+    idx = sensor.beam_indices(b, b)
+    scan = sensor.prepare_scan(ranges[idx], lidar.angles[idx], 0.06, 10.0)
+    table = jax.jit(lambda lm: sensor.field_table(lm, params, 10.0, "cube"))(lmap)
+    lf = jax.jit(lambda lm, p, t, s: sensor.likelihood_field(lm, t, p, s, jnp.zeros(3)))
+    p_dev = jnp.asarray(particles)
+    dist = np.asarray(lmap.dist, np.float64)
+    r, bb, rmax = nav2_laser_ref.laser_data(ranges, lidar.angles, 0.06, 10.0)
+
+    def numpy_ref():
+        return nav2_laser_ref.likelihood_field_vectorized(
+            particles, (0.0, 0.0, 0.0), r, bb, rmax, b, dist, grid.origin, grid.resolution,
+            0.5, 0.5, 0.2, 2.0)
+
+    got = np.asarray(lf(lmap, p_dev, table, scan))
+    want = numpy_ref()
+    agree = np.mean(np.abs(np.exp(got) - want) <= 1e-4 * want)
+    t = interleaved({"jax": lambda: lf(lmap, p_dev, table, scan), "numpy": numpy_ref}, repeats)
+    pb = n * b
+    ratio = min(t["numpy"]) / min(t["jax"])
+    print(f"likelihood field {n} particles x {b} beams: JAX {fmt(t['jax'], 1e9 / pb, 'ns')} per "
+          f"particle x beam; numpy {fmt(t['numpy'], 1e9 / pb, 'ns')}; numpy / JAX {ratio:.1f}x; "
+          f"weights agree on {100 * agree:.2f} %")
+
+
+def bench_amcl_step(grid, repeats: int) -> None:
+    s, n = 30, 2000
+    lidar = og.LidarSpec()
+    f = filters.amcl()
+    fmap = f.prepare(grid, lidar)
+    k = f.kernel
+    rng = np.random.default_rng(1)
+    pose = random_particles(grid, 1, rng)[0]
+    cast = jax.jit(og.cast_rays, static_argnames="max_range")
+    full = np.asarray(cast(og.ray_cast_map(grid), pose[None], lidar.angles.astype(np.float32),
+                           10.0))[0]
+    used = jnp.asarray(full[np.asarray(fmap.beam_index)])
+    params = jax.tree_util.tree_map(jnp.asarray, f.params)
+    keys = jax.random.split(jax.random.key(0), s)
+    states = jax.vmap(lambda kk: k.init(kk, fmap, params, pose=pose))(keys)
+    states = states._replace(initialized=jnp.ones(s, bool), odom_ref=jnp.zeros((s, 3)))
+    odom = jnp.array([0.3, 0.0, 0.1])
+    tables = jax.jit(k.tables)(fmap, params)  # once per run, as the runner does
+
+    @jax.jit
+    def update(keys, states, fmap, params, tables, odom, used):
+        return jax.vmap(lambda kk, st: k.update(kk, st, fmap, params, tables, odom, used))(keys, states)
+
+    particles = np.asarray(states.particles[0], np.float64)
+    r, bb, rmax = nav2_laser_ref.laser_data(full, lidar.angles, lidar.range_min, lidar.range_max)
+    laser = dict(laser_pose=(0.0, 0.0, 0.0), ranges=r, bearings=bb, range_max=rmax, max_beams=60,
+                 dist=np.asarray(fmap.laser.dist, np.float64), origin=grid.origin,
+                 resolution=grid.resolution, z_hit=0.5, z_rand=0.5, sigma_hit=0.2,
+                 max_occ_dist=2.0)
+
+    def numpy_ref():
+        return nav2_pf_ref.amcl_update(rng, particles, np.zeros(3), np.asarray(odom),
+                                       "diff-corrected", (0.2,) * 5, laser, 0.05, 0.99, 500, 2000)
+
+    t = interleaved({"jax": lambda: update(keys, states, fmap, params, tables, odom, used),
+                     "numpy": numpy_ref},
+                    repeats)
+    ratio = min(t["numpy"]) / (min(t["jax"]) / s)
+    print(f"AMCL update, {n} particles x {len(fmap.beam_index)} beams, {s} seeds at once: "
+          f"{fmt(t['jax'], 1e3, 'ms')} = {min(t['jax']) / s * 1e3:.3f} ms per seed (min); numpy, "
+          f"one seed: {fmt(t['numpy'], 1e3, 'ms')}; numpy / JAX per seed {ratio:.0f}x")
+
+
+def sequence_120s():
+    lidar = og.LidarSpec()
+    if OFFICE.exists():
+        try:
+            from ogm2pgbm_jax.sim.simulate import SimConfig, simulate
+
+            grid = og.load_map(OFFICE)
+            res = simulate(grid, SimConfig(world="empty", duration=120.0, seed=0),
+                           map_name="OGM_empty")
+            return grid, res.sequence, "simulated world empty (paper's office), 120 s"
+        except ImportError:
+            pass
+    from ogm2pgbm_jax.filters.synthetic import synthetic_sequence
+
+    grid = og.builtin_map()
+    seq = synthetic_sequence(grid, lidar, rate=40.0, duration=120.0)
+    return grid, seq, "synthetic, built-in office, 120 s"
+
+
+def bench_sequences(repeats: int) -> None:
+    grid, seq, what = sequence_120s()
+    arr = filters.sequence_arrays(seq)
+    print(f"sequence: {what}: {len(arr.stamps)} scans x {arr.ranges.shape[1]} beams")
+    results = {}
+    for name, f in (("AMCL", filters.amcl()), ("GMCL", filters.gmcl())):
+        t0 = time.perf_counter()
+        fmap = f.prepare(grid, arr.lidar, arr.T_base_laser)
+        prep = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        first = filters.run_filter(jax.random.key(0), f, grid, arr, 30, fmap=fmap)
+        cold = time.perf_counter() - t0
+        results[name] = (f, fmap, cold, prep, first)
+    warm = {name: [] for name in results}
+    for _ in range(max(repeats // 3, 1)):
+        for name, (f, fmap, *_rest) in results.items():
+            t0 = time.perf_counter()
+            filters.run_filter(jax.random.key(1), f, grid, arr, 30, fmap=fmap)
+            warm[name].append(time.perf_counter() - t0)
+    for name, (f, fmap, cold, prep, first) in results.items():
+        ups = int(first.info.updated[0].sum())
+        print(f"{name} ({f.config.max_particles} particles, {len(fmap.beam_index)} beams), 30 seeds "
+              f"x {len(arr.stamps)} scans ({ups} updates): {cold:.1f} s with compilation, warm "
+              f"{fmt(warm[name], 1, 's')}; map preparation {prep:.1f} s"
+              + (f"; trans. RMSE median {100 * first.metrics()['summary']['trans_rmse_m']['median']:.1f} cm"
+                 if first.ground_truth is not None else ""))
+    ratio = min(warm["GMCL"]) / min(warm["AMCL"])
+    cold_ratio = results["GMCL"][2] / results["AMCL"][2]
+    print(f"GMCL / AMCL: {ratio:.1f}x warm, {cold_ratio:.1f}x with compilation")
+
+
+def kidnapped(seq, t_kidnap: float = 40.0, distance: float = 5.0):
+    """``seq`` with the robot carried ``distance`` metres at ``t_kidnap``: the scans and
+    ground truth jump to the first later moment of the route that far away; the odometry
+    continues smoothly (it does not notice)."""
+    arr = filters.sequence_arrays(seq)
+    k = int(np.searchsorted(arr.stamps, t_kidnap))
+    d = np.linalg.norm(arr.ground_truth[:, :2] - arr.ground_truth[k, :2], axis=1)
+    later = np.flatnonzero((d >= distance) & (np.arange(len(d)) > k))
+    if not len(later):
+        raise SystemExit(f"no place {distance} m away after {t_kidnap} s")
+    j = int(later[0])
+    rel = np.asarray(og.se2.between(arr.odom[j], arr.odom[j:]))
+    odom = np.concatenate([arr.odom[:k], np.asarray(og.se2.compose(arr.odom[k - 1], rel))])
+    gt = np.concatenate([arr.ground_truth[:k], arr.ground_truth[j:]])
+    ranges = np.concatenate([arr.ranges[:k], arr.ranges[j:]])
+    dt = float(np.median(np.diff(arr.stamps)))
+    stamps = arr.stamps[0] + dt * np.arange(len(gt))
+    out = filters.runner.SequenceArrays(stamps, ranges, odom, gt, arr.lidar, arr.T_base_laser,
+                                        f"{arr.name}-kidnapped")
+    return out, k, float(np.linalg.norm(gt[k, :2] - gt[k - 1, :2]))
+
+
+def run_accuracy(out_dir: Path, num_seeds: int = 30) -> None:
+    """The paper's evaluation on simulated sequences (see the module docstring)."""
+    from ogm2pgbm_jax.sim.simulate import SUITE, SimConfig, suite_configs, simulate
+
+    header("bench_filters --accuracy")
+    print(f"# {load()}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    grid = og.load_map(OFFICE)
+    methods = {"AMCL": filters.amcl(CONFIGS / "amcl_paper.yaml"),
+               "GMCL": filters.gmcl(CONFIGS / "gmcl_paper.yaml")}
+    fmaps = {}
+    rows, results = [], {}
+    worlds = {}
+    for name, cfg in suite_configs(SimConfig(duration=120.0, seed=0)):
+        t0 = time.perf_counter()
+        sim = simulate(grid, cfg, map_name="OGM_empty", world=worlds.get(cfg.world))
+        worlds[cfg.world] = sim.world
+        seq = filters.sequence_arrays(sim.sequence)
+        print(f"{name}: simulated {len(seq.stamps)} scans in {time.perf_counter() - t0:.1f} s "
+              f"(overlap with the BIM map {100 * sim.overlap:.0f} %)", flush=True)
+        for mname, f in methods.items():
+            if mname not in fmaps:
+                fmaps[mname] = f.prepare(grid, seq.lidar, seq.T_base_laser)
+            for mode, glob in (("tracking", False), ("global", True)):
+                t0 = time.perf_counter()
+                res = filters.run_filter(jax.random.key(0), f, grid, seq, num_seeds,
+                                         global_localization=glob, fmap=fmaps[mname])
+                m = res.metrics()
+                results[f"{name}/{mname}/{mode}"] = m
+                s = m["summary"]
+                print(f"  {mname} {mode}: RMSE {_cm(s['trans_rmse_m']['median'])} cm / "
+                      f"{_num(s['rot_rmse_deg']['median'])} deg (median), convergence "
+                      f"{_num(s['convergence_time_s']['median'], 1)} s (median), "
+                      f"{s['num_failed']} / {num_seeds} failed, {time.perf_counter() - t0:.0f} s",
+                      flush=True)
+    # Kidnapping in world empty, AMCL with recovery.
+    sim = simulate(grid, SimConfig(world="empty", duration=120.0, seed=0), map_name="OGM_empty",
+                   world=worlds.get("empty"))
+    kseq, k, jump = kidnapped(sim.sequence)
+    f = filters.amcl(CONFIGS / "amcl_paper.yaml", recovery_alpha_slow=0.001,
+                     recovery_alpha_fast=0.1)
+    res = filters.run_filter(jax.random.key(0), f, grid, kseq, num_seeds)
+    err = np.linalg.norm(res.poses[:, :, :2] - kseq.ground_truth[None, :, :2], axis=-1)
+    t = kseq.stamps - kseq.stamps[k]
+    back = [(t[(err[i] < 0.5) & (t >= 0)][:1]) for i in range(num_seeds)]
+    back = np.array([float(b[0]) if len(b) else np.nan for b in back])
+    within = float(np.mean(back <= 30.0))
+    results["kidnap/AMCL"] = {"jump_m": jump, "recovery_time_s": [None if np.isnan(b) else b for b in back],
+                              "recovered_within_30s": within}
+    print(f"kidnapping in world empty ({jump:.2f} m at {kseq.stamps[k]:.1f} s): AMCL with recovery "
+          f"back within 0.5 m in {100 * within:.0f} % of {num_seeds} runs within 30 s (median "
+          f"{np.nanmedian(back):.1f} s)")
+    print("\n| sequence | AMCL tracking RMSE cm / deg | GMCL tracking RMSE cm / deg | "
+          "AMCL global conv. s (failed) | GMCL global conv. s (failed) |")
+    print("|---|---|---|---|---|")
+    for name, _w, _h in SUITE:
+        cells = []
+        for mode in ("tracking", "global"):
+            for mname in methods:
+                s = results[f"{name}/{mname}/{mode}"]["summary"]
+                if mode == "tracking":
+                    cells.append(f"{_cm(s['trans_rmse_m']['median'])} / {_num(s['rot_rmse_deg']['median'])}")
+                else:
+                    cells.append(f"{_num(s['convergence_time_s']['median'], 1)} ({s['num_failed']})")
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    (out_dir / "accuracy.json").write_text(json.dumps(results, indent=1) + "\n")
+    print(f"# wrote {out_dir / 'accuracy.json'}; {load()}")
+
+
+def _num(v, d=2):
+    return "-" if v is None else f"{v:.{d}f}"
+
+
+def _cm(v):
+    return "-" if v is None else f"{100 * v:.1f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--skip-sequences", action="store_true")
+    ap.add_argument("--accuracy", type=Path, default=None, metavar="OUTDIR")
+    args = ap.parse_args()
+    if args.accuracy is not None:
+        run_accuracy(args.accuracy)
+        return
+    header("bench_filters")
+    print(f"# {load()}")
+    grid = og.load_map(OFFICE) if OFFICE.exists() else og.builtin_map()
+    print(f"# map: {OFFICE.name if OFFICE.exists() else 'built-in office'} "
+          f"({grid.width} x {grid.height} cells)")
+    bench_likelihood_field(grid, args.repeats)
+    bench_amcl_step(grid, args.repeats)
+    if not args.skip_sequences:
+        bench_sequences(args.repeats)
+    print(f"# {load()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,316 @@
+"""Run a filter over a whole sequence for many seeds in one jitted call.
+
+``run_filter(key, filter, grid, sequence, num_seeds=30)`` compiles one program per filter
+kernel and array shapes: a ``lax.scan`` over the scans whose body updates all seeds at once
+(``vmap``).  Which scans update the filter depends on the odometry only (nav2's
+``update_min_d`` / ``update_min_a`` gate and GMCL's jump guard), the same for every seed, so
+the schedule is computed first and each scan takes one of three branches with an
+unbatched ``lax.switch``: follow the odometry (cheap), drop a jumped motion, or update.
+The seeds never pay for the scans that do not update.
+
+Sequences are duck-typed.  :func:`sequence_arrays` reads, in this order of preference:
+
+* ``scan_stamps`` (T,) seconds and ``ranges`` (T, B) metres (``inf`` / NaN = no reading),
+  ``lidar`` (a :class:`~ogm2pgbm_jax.LidarSpec` with ``num_beams == B``);
+* odometry ``T_odom_base`` at the scans: ``scan_odometry()``, or an attribute
+  ``scan_odom`` / ``odom_at_scans`` (T, 3), or ``odom_stamps`` (M,) + ``odom_poses`` (M, 3)
+  interpolated at the scan stamps;
+* ground truth ``T_map_base`` at the scans (optional): ``scan_groundtruth()`` (when
+  ``has_groundtruth``), or ``gt_at_scans`` / ``ground_truth`` (T, 3), or ``gt_stamps`` +
+  ``gt_poses``;
+* ``T_base_laser`` (3,) (default identity) and ``name``.
+
+That is the simulator's :class:`~ogm2pgbm_jax.sim.sequence.Sequence`.  Plain arrays go to
+:func:`run_filter_arrays`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import se2
+from ..errors import MapError, ParameterError
+from ..maps.grid import OccupancyGrid
+from ..sensors.lidar import LidarSpec
+from . import core
+from .config import FilterParams
+from .pf import Filter, FilterKernel, FilterMap, Info
+
+_TRACES = {"run": 0}
+
+
+def trace_count() -> int:
+    """How many times the runner's program has been traced (for compile-once tests)."""
+    return _TRACES["run"]
+
+
+@dataclasses.dataclass(frozen=True)
+class SequenceArrays:
+    """What the runner needs from a sequence (numpy; see the module docstring)."""
+
+    stamps: np.ndarray        # (T,) seconds
+    ranges: np.ndarray        # (T, B) float32 metres
+    odom: np.ndarray          # (T, 3) T_odom_base at the scans
+    ground_truth: np.ndarray | None  # (T, 3) T_map_base at the scans
+    lidar: LidarSpec
+    T_base_laser: np.ndarray  # (3,)
+    name: str = "sequence"
+
+
+def _interp(stamps, poses, query):
+    stamps = np.asarray(stamps, np.float64)
+    poses = np.asarray(poses, np.float64).reshape(-1, 3)
+    yaw = np.unwrap(poses[:, 2])
+    out = np.stack([np.interp(query, stamps, poses[:, 0]), np.interp(query, stamps, poses[:, 1]),
+                    np.interp(query, stamps, yaw)], -1)
+    out[:, 2] = se2.wrap_angle(out[:, 2])
+    return out
+
+
+def _poses(value, n, what, name):
+    arr = np.asarray(value, np.float64)
+    if arr.shape != (n, 3) or not np.isfinite(arr).all():
+        raise ParameterError(f"sequence {name!r}: {what} must be finite with shape ({n}, 3), "
+                             f"got {arr.shape}")
+    return arr
+
+
+def sequence_arrays(sequence: Any) -> SequenceArrays:
+    """Extract scans, odometry and ground truth at the scan stamps (see the module docstring).
+
+    Raises:
+        ParameterError: missing scans or odometry, a scan whose beam count differs from the
+            LiDAR spec, or malformed arrays.
+    """
+    if isinstance(sequence, SequenceArrays):
+        return sequence
+    name = str(getattr(sequence, "name", "sequence"))
+    lidar = getattr(sequence, "lidar", None)
+    if not isinstance(lidar, LidarSpec):
+        raise ParameterError(f"sequence {name!r} has no lidar spec (a LidarSpec attribute 'lidar')")
+    if not hasattr(sequence, "ranges") or not hasattr(sequence, "scan_stamps"):
+        raise ParameterError(f"sequence {name!r} has no scans ('scan_stamps' and 'ranges')")
+    ranges = np.asarray(sequence.ranges, np.float32)
+    stamps = np.asarray(sequence.scan_stamps, np.float64).reshape(-1)
+    if ranges.ndim != 2 or ranges.shape[0] != stamps.shape[0] or ranges.shape[0] == 0:
+        raise ParameterError(f"sequence {name!r}: ranges must be (T, B) with one row per scan "
+                             f"stamp, got {ranges.shape} for {stamps.shape[0]} stamps")
+    if ranges.shape[1] != lidar.num_beams:
+        raise ParameterError(f"sequence {name!r}: scans have {ranges.shape[1]} beams but the "
+                             f"lidar spec has {lidar.num_beams}")
+    t = ranges.shape[0]
+    # Odometry at the scans.
+    odom = None
+    if callable(getattr(sequence, "scan_odometry", None)) and \
+            len(np.asarray(getattr(sequence, "odom_stamps", [0]))) > 0:
+        odom = sequence.scan_odometry()
+    for attr in ("scan_odom", "odom_at_scans"):
+        if odom is None and getattr(sequence, attr, None) is not None:
+            odom = getattr(sequence, attr)
+    if odom is None and getattr(sequence, "odom_stamps", None) is not None \
+            and len(np.asarray(sequence.odom_stamps)) > 0:
+        odom = _interp(sequence.odom_stamps, sequence.odom_poses, stamps)
+    if odom is None:
+        raise ParameterError(f"sequence {name!r} has no odometry: the filters need T_odom_base "
+                             "at the scans")
+    odom = _poses(odom, t, "odometry", name)
+    # Ground truth (optional).
+    gt = None
+    if callable(getattr(sequence, "scan_groundtruth", None)) and \
+            bool(getattr(sequence, "has_groundtruth", True)):
+        gt = sequence.scan_groundtruth()
+    for attr in ("gt_at_scans", "ground_truth"):
+        if gt is None and getattr(sequence, attr, None) is not None:
+            gt = getattr(sequence, attr)
+    if gt is None and getattr(sequence, "gt_stamps", None) is not None \
+            and len(np.asarray(sequence.gt_stamps)) > 0:
+        gt = _interp(sequence.gt_stamps, sequence.gt_poses, stamps)
+    if gt is not None:
+        gt = _poses(gt, t, "ground truth", name)
+    tbl = np.asarray(getattr(sequence, "T_base_laser", np.zeros(3)), np.float64).reshape(-1)
+    if tbl.shape != (3,) or not np.isfinite(tbl).all():
+        raise ParameterError(f"sequence {name!r}: T_base_laser must be three finite numbers")
+    return SequenceArrays(stamps, ranges, odom, gt, lidar, tbl, name)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunResult:
+    """Result of :func:`run_filter` (numpy arrays, seeds first).
+
+    Attributes:
+        method: ``"amcl"`` or ``"gmcl"``.
+        sequence: the sequence's name.
+        stamps: (T,) scan stamps, seconds.
+        poses: (S, T, 3) estimated ``T_map_base`` at every scan.
+        covariances: (S, T, 3, 3).
+        info: :class:`~.pf.Info` of (S, T, ...) arrays.
+        ground_truth: (T, 3) or None.
+        global_localization: whether the runs started without a pose.
+        wall_s: seconds for the whole call (compilation included on the first call).
+    """
+
+    method: str
+    sequence: str
+    stamps: np.ndarray
+    poses: np.ndarray
+    covariances: np.ndarray
+    info: Info
+    ground_truth: np.ndarray | None
+    global_localization: bool
+    wall_s: float
+
+    @property
+    def num_seeds(self) -> int:
+        return int(self.poses.shape[0])
+
+    def metrics(self, threshold: float = 0.5, horizon: float = 0.95) -> dict[str, Any]:
+        """``metrics.json`` content (see :func:`ogm2pgbm_jax.eval.metrics.localization_metrics`)."""
+        from ..eval.metrics import localization_metrics
+
+        if self.ground_truth is None:
+            raise ParameterError(f"sequence {self.sequence!r} has no ground truth to score against")
+        out = localization_metrics(self.stamps, self.poses, self.ground_truth, threshold, horizon)
+        return {"method": self.method, "sequence": self.sequence, "num_seeds": self.num_seeds,
+                "global_localization": self.global_localization, **out}
+
+
+def _run_impl(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: FilterMap,
+              params: FilterParams, odom: jax.Array, used: jax.Array, first_scan: jax.Array,
+              pose0: jax.Array, cov0: jax.Array) -> Info:
+    _TRACES["run"] += 1
+    tables = kernel.tables(fmap, params)
+
+    def gate_step(carry, odom_t):
+        ref, init = carry
+        upd, jump = core.gate(ref, odom_t, init, params.update_min_d, params.update_min_a,
+                              params.max_odom_jump)
+        return (jnp.where(upd | jump, odom_t, ref), init | upd), jnp.where(upd, 2, jnp.where(jump, 1, 0))
+
+    _, mode = jax.lax.scan(gate_step, (jnp.zeros(3, jnp.float32), jnp.asarray(False)), odom)
+
+    num_steps = odom.shape[0]
+    split = jax.vmap(lambda k: jax.random.split(k, num_steps + 1))(keys)  # (S, T + 1)
+    init_keys, step_keys = split[:, 0], jnp.swapaxes(split[:, 1:], 0, 1)
+    if global_init:
+        states = jax.vmap(lambda k: kernel.init(k, fmap, params, ranges=first_scan))(init_keys)
+    else:
+        states = jax.vmap(lambda k: kernel.init(k, fmap, params, pose=pose0, cov=cov0))(init_keys)
+
+    def body(states, x):
+        m, odom_t, r_t, keys_t = x
+        branches = [
+            lambda s: jax.vmap(lambda st: kernel.follow(st, odom_t))(s),
+            lambda s: jax.vmap(lambda st: kernel.drop_motion(st, odom_t))(s),
+            lambda s: jax.vmap(lambda k, st: kernel.update(k, st, fmap, params, tables, odom_t,
+                                                           r_t))(keys_t, s),
+        ]
+        return jax.lax.switch(m, branches, states)
+
+    _, infos = jax.lax.scan(body, states, (mode, odom, used, step_keys))
+    return jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), infos)
+
+
+_run_jit = jax.jit(_run_impl, static_argnames=("kernel", "global_init"))
+
+
+def run_filter_arrays(
+    key: jax.Array, filter: Filter, fmap: FilterMap, odom: Any, ranges: Any,
+    num_seeds: int = 30, *, params: FilterParams | None = None, initial_pose: Any = None,
+    initial_cov: Any = None, global_localization: bool = False,
+) -> Info:
+    """The array entry point of :func:`run_filter`.
+
+    Args:
+        key: root PRNG key; seed ``i`` uses ``jax.random.split(key, num_seeds)[i]``.
+        filter: from :func:`~.pf.amcl` / :func:`~.pf.gmcl`.
+        fmap: ``filter.prepare(grid, lidar, T_base_laser)``.
+        odom: (T, 3) ``T_odom_base`` at the scans.
+        ranges: (T, num_beams) full scans, metres.
+        num_seeds: runs.
+        params: numbers (default ``filter.params``).
+        initial_pose, initial_cov: (3,), (3, 3) for pose tracking (default: the config's).
+        global_localization: start without a pose (uniform / SER).
+
+    Returns:
+        :class:`~.pf.Info` of (S, T, ...) device arrays.
+    """
+    if not isinstance(filter, Filter):
+        raise ParameterError(f"expected a Filter from amcl() or gmcl(), got {type(filter).__name__}")
+    if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
+        raise ParameterError(f"num_seeds must be a positive integer, got {num_seeds!r}")
+    params = filter.params if params is None else params
+    odom = np.asarray(odom, np.float32)
+    ranges = np.asarray(ranges, np.float32)
+    if odom.ndim != 2 or odom.shape[1] != 3 or odom.shape[0] == 0:
+        raise ParameterError(f"odometry must have shape (T, 3) with T >= 1, got {odom.shape}")
+    if ranges.ndim != 2 or ranges.shape[0] != odom.shape[0]:
+        raise ParameterError(f"ranges must have shape (T, B) with one scan per odometry pose, "
+                             f"got {ranges.shape} for {odom.shape[0]} poses")
+    if ranges.shape[1] != fmap.num_beams:
+        raise ParameterError(f"scans have {ranges.shape[1]} beams but the lidar spec has "
+                             f"{fmap.num_beams}")
+    if not np.isfinite(odom).all():
+        raise ParameterError("odometry poses must be finite")
+    if global_localization and fmap.free_uv.shape[0] == 0:
+        raise MapError("the map has no free cell: global localization needs free space")
+    used = ranges[:, np.asarray(fmap.beam_index)]
+    pose0 = filter.config.initial_pose if initial_pose is None else initial_pose
+    cov0 = filter.config.initial_cov if initial_cov is None else initial_cov
+    pose0 = np.asarray(pose0, np.float32).reshape(-1)
+    cov0 = np.asarray(cov0, np.float32)
+    if pose0.shape != (3,) or not np.isfinite(pose0).all():
+        raise ParameterError(f"initial pose must be three finite numbers, got {initial_pose!r}")
+    if cov0.shape != (3, 3) or not np.isfinite(cov0).all():
+        raise ParameterError(f"initial covariance must be a finite (3, 3) matrix, got shape "
+                             f"{cov0.shape}")
+    params = jax.tree_util.tree_map(lambda a: jnp.asarray(a), params)
+    keys = jax.random.split(key, int(num_seeds))
+    return _run_jit(filter.kernel, bool(global_localization), keys, fmap, params,
+                    jnp.asarray(odom), jnp.asarray(used), jnp.asarray(ranges[0]),
+                    jnp.asarray(pose0), jnp.asarray(cov0))
+
+
+def run_filter(
+    key: jax.Array, filter: Filter, grid: OccupancyGrid, sequence: Any, num_seeds: int = 30,
+    *, params: FilterParams | None = None, initial_pose: Any = None, initial_cov: Any = None,
+    global_localization: bool = False, fmap: FilterMap | None = None,
+) -> RunResult:
+    """Run ``filter`` over ``sequence`` in ``grid`` for ``num_seeds`` seeds (one jitted call).
+
+    Args:
+        key: root PRNG key (``jax.random.key(seed)``).
+        filter: :func:`~.pf.amcl` or :func:`~.pf.gmcl`.
+        grid: the map the filter localizes in.
+        sequence: scans + odometry (+ ground truth), see the module docstring.
+        num_seeds: independent runs.
+        params: numbers to use instead of ``filter.params`` (no recompilation).
+        initial_pose: (3,) start pose for pose tracking; default: the ground truth at the
+            first scan, else the config's ``initial_pose_*``.
+        initial_cov: (3, 3); default the config's ``initial_cov_*``.
+        global_localization: start from no pose (uniform over free space; SER for GMCL).
+        fmap: a prepared map (``filter.prepare(grid, lidar, T_base_laser)``) to reuse.
+
+    Returns:
+        :class:`RunResult` with (seeds, time, ...) arrays.
+    """
+    t0 = time.perf_counter()
+    seq = sequence_arrays(sequence)
+    if fmap is None:
+        fmap = filter.prepare(grid, seq.lidar, seq.T_base_laser)
+    if initial_pose is None and not global_localization and seq.ground_truth is not None:
+        initial_pose = seq.ground_truth[0]
+    info = run_filter_arrays(key, filter, fmap, seq.odom, seq.ranges, num_seeds, params=params,
+                             initial_pose=initial_pose, initial_cov=initial_cov,
+                             global_localization=global_localization)
+    info = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(info))
+    return RunResult(
+        method=filter.name, sequence=seq.name, stamps=seq.stamps, poses=info.pose,
+        covariances=info.covariance, info=info, ground_truth=seq.ground_truth,
+        global_localization=bool(global_localization), wall_s=time.perf_counter() - t0,
+    )

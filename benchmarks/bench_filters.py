@@ -7,20 +7,22 @@
 2. one AMCL update (nav2 defaults: 2,000 particles, 61 of the Hokuyo's 1081 beams) for 30
    seeds at once, per seed, against the numpy port of one update (motion, likelihood
    field, multinomial resampling with nav2's KLD rule, statistics) for one seed;
-3. AMCL (2,000 particles, nav2 defaults) over a 120 s sequence for 30 seeds, wall time
-   with and without compilation; GMCL with all filters on (2,000 particles) on the same
-   sequence, and the GMCL / AMCL ratio.  The sequence is the simulator's world ``empty`` of
+3. AMCL (2,000 particles, nav2 defaults with nav2's omni motion model) over a 120 s
+   sequence for 30 seeds, wall time with and without compilation; GMCL with all filters on
+   (2,000 particles) on the same sequence, and the GMCL / AMCL ratio.  The sequence is the simulator's world ``empty`` of
    the paper's office (../shared/data) when available, else a synthetic one in the built-in
    office map (both 40 Hz, 1081 beams).
 
-JAX and numpy timings are interleaved (repeat: JAX, numpy, JAX, numpy, ...) and reported as
-min / median, with the load average before and after: the machine may be shared.
+JAX and numpy timings are interleaved (rounds of three JAX calls, three numpy calls, ...) and
+reported as min / median, with the load average before and after: the machine may be
+shared.
 
 ``--accuracy OUTDIR`` instead simulates the paper's six sequences (world empty / reality /
 disaster, without and with humans, 120 s) and runs AMCL and GMCL with the paper's settings
 (configs/amcl_paper.yaml, configs/gmcl_paper.yaml), 30 seeds, pose tracking and global
-localization, plus a 5 m kidnapping in world empty; prints the table and writes
-OUTDIR/accuracy.json.
+localization, global localization also with recovery (configs/*_recovery.yaml), and AMCL
+with recovery through a 5 m kidnapping in world empty; prints the table and writes
+OUTDIR/accuracy.json (about 25 minutes on two cores).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from reference import nav2_laser_ref, nav2_pf_ref  # noqa: E402
 import ogm2pgbm_jax as og  # noqa: E402
 from ogm2pgbm_jax import filters  # noqa: E402
 from ogm2pgbm_jax.filters import sensor  # noqa: E402
+from ogm2pgbm_jax.filters.synthetic import kidnapped_sequence  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 OFFICE = SHARED / "maps" / "ogm2pgbm_office" / "OGM_empty.yaml"
@@ -54,16 +57,28 @@ def load() -> str:
     return f"load average {a:.2f} {b:.2f} {c:.2f} on {os.cpu_count()} cores"
 
 
-def interleaved(fns: dict, repeats: int) -> dict[str, list[float]]:
-    """Time each function ``repeats`` times, round-robin; the first (JIT) call is not timed."""
+def cpu_per_call(fn, calls: int = 5) -> float:
+    """Process CPU time (all threads) per call, seconds: = wall time when one core runs it."""
+    jax.block_until_ready(fn())
+    c0 = time.process_time()
+    for _ in range(calls):
+        jax.block_until_ready(fn())
+    return (time.process_time() - c0) / calls
+
+
+def interleaved(fns: dict, repeats: int, burst: int = 3) -> dict[str, list[float]]:
+    """Time the functions round-robin, ``repeats`` rounds of ``burst`` calls each (so that
+    one function's timings do not all start with the caches the other left behind); the
+    first (JIT) call is not timed."""
     for fn in fns.values():
         jax.block_until_ready(fn())
     out = {k: [] for k in fns}
     for _ in range(repeats):
         for k, fn in fns.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            out[k].append(time.perf_counter() - t0)
+            for _ in range(burst):
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn())
+                out[k].append(time.perf_counter() - t0)
     return out
 
 
@@ -144,13 +159,14 @@ def bench_amcl_step(grid, repeats: int) -> None:
         return nav2_pf_ref.amcl_update(rng, particles, np.zeros(3), np.asarray(odom),
                                        "diff-corrected", (0.2,) * 5, laser, 0.05, 0.99, 500, 2000)
 
-    t = interleaved({"jax": lambda: update(keys, states, fmap, params, tables, odom, used),
-                     "numpy": numpy_ref},
-                    repeats)
+    run = lambda: update(keys, states, fmap, params, tables, odom, used)  # noqa: E731
+    t = interleaved({"jax": run, "numpy": numpy_ref}, repeats)
+    cpu = cpu_per_call(run)
     ratio = min(t["numpy"]) / (min(t["jax"]) / s)
     print(f"AMCL update, {n} particles x {len(fmap.beam_index)} beams, {s} seeds at once: "
-          f"{fmt(t['jax'], 1e3, 'ms')} = {min(t['jax']) / s * 1e3:.3f} ms per seed (min); numpy, "
-          f"one seed: {fmt(t['numpy'], 1e3, 'ms')}; numpy / JAX per seed {ratio:.0f}x")
+          f"{fmt(t['jax'], 1e3, 'ms')} = {min(t['jax']) / s * 1e3:.3f} ms per seed (min), CPU "
+          f"time {cpu * 1e3:.1f} ms per update; numpy, one seed: {fmt(t['numpy'], 1e3, 'ms')}; "
+          f"numpy / JAX per seed {ratio:.0f}x")
 
 
 def sequence_120s():
@@ -177,7 +193,9 @@ def bench_sequences(repeats: int) -> None:
     arr = filters.sequence_arrays(seq)
     print(f"sequence: {what}: {len(arr.stamps)} scans x {arr.ranges.shape[1]} beams")
     results = {}
-    for name, f in (("AMCL", filters.amcl()), ("GMCL", filters.gmcl())):
+    # nav2's defaults with its omni motion model: the simulated robot is holonomic.
+    for name, f in (("AMCL", filters.amcl(robot_model_type="nav2_amcl::OmniMotionModel")),
+                    ("GMCL", filters.gmcl(robot_model_type="nav2_amcl::OmniMotionModel"))):
         t0 = time.perf_counter()
         fmap = f.prepare(grid, arr.lidar, arr.T_base_laser)
         prep = time.perf_counter() - t0
@@ -203,41 +221,23 @@ def bench_sequences(repeats: int) -> None:
     print(f"GMCL / AMCL: {ratio:.1f}x warm, {cold_ratio:.1f}x with compilation")
 
 
-def kidnapped(seq, t_kidnap: float = 40.0, distance: float = 5.0):
-    """``seq`` with the robot carried ``distance`` metres at ``t_kidnap``: the scans and
-    ground truth jump to the first later moment of the route that far away; the odometry
-    continues smoothly (it does not notice)."""
-    arr = filters.sequence_arrays(seq)
-    k = int(np.searchsorted(arr.stamps, t_kidnap))
-    d = np.linalg.norm(arr.ground_truth[:, :2] - arr.ground_truth[k, :2], axis=1)
-    later = np.flatnonzero((d >= distance) & (np.arange(len(d)) > k))
-    if not len(later):
-        raise SystemExit(f"no place {distance} m away after {t_kidnap} s")
-    j = int(later[0])
-    rel = np.asarray(og.se2.between(arr.odom[j], arr.odom[j:]))
-    odom = np.concatenate([arr.odom[:k], np.asarray(og.se2.compose(arr.odom[k - 1], rel))])
-    gt = np.concatenate([arr.ground_truth[:k], arr.ground_truth[j:]])
-    ranges = np.concatenate([arr.ranges[:k], arr.ranges[j:]])
-    dt = float(np.median(np.diff(arr.stamps)))
-    stamps = arr.stamps[0] + dt * np.arange(len(gt))
-    out = filters.runner.SequenceArrays(stamps, ranges, odom, gt, arr.lidar, arr.T_base_laser,
-                                        f"{arr.name}-kidnapped")
-    return out, k, float(np.linalg.norm(gt[k, :2] - gt[k - 1, :2]))
-
-
 def run_accuracy(out_dir: Path, num_seeds: int = 30) -> None:
     """The paper's evaluation on simulated sequences (see the module docstring)."""
-    from ogm2pgbm_jax.sim.simulate import SUITE, SimConfig, suite_configs, simulate
+    from ogm2pgbm_jax.sim.simulate import SUITE, SimConfig, simulate, suite_configs
 
     header("bench_filters --accuracy")
     print(f"# {load()}")
     out_dir.mkdir(parents=True, exist_ok=True)
     grid = og.load_map(OFFICE)
     methods = {"AMCL": filters.amcl(CONFIGS / "amcl_paper.yaml"),
-               "GMCL": filters.gmcl(CONFIGS / "gmcl_paper.yaml")}
-    fmaps = {}
-    rows, results = [], {}
-    worlds = {}
+               "GMCL": filters.gmcl(CONFIGS / "gmcl_paper.yaml"),
+               "AMCL+rec": filters.amcl(CONFIGS / "amcl_recovery.yaml"),
+               "GMCL+rec": filters.gmcl(CONFIGS / "gmcl_recovery.yaml")}
+    runs = [("AMCL", "tracking"), ("GMCL", "tracking"), ("AMCL", "global"), ("GMCL", "global"),
+            ("AMCL+rec", "global"), ("GMCL+rec", "global")]
+    fmaps: dict = {}
+    results: dict = {}
+    worlds: dict = {}
     for name, cfg in suite_configs(SimConfig(duration=120.0, seed=0)):
         t0 = time.perf_counter()
         sim = simulate(grid, cfg, map_name="OGM_empty", world=worlds.get(cfg.world))
@@ -245,50 +245,55 @@ def run_accuracy(out_dir: Path, num_seeds: int = 30) -> None:
         seq = filters.sequence_arrays(sim.sequence)
         print(f"{name}: simulated {len(seq.stamps)} scans in {time.perf_counter() - t0:.1f} s "
               f"(overlap with the BIM map {100 * sim.overlap:.0f} %)", flush=True)
-        for mname, f in methods.items():
-            if mname not in fmaps:
-                fmaps[mname] = f.prepare(grid, seq.lidar, seq.T_base_laser)
-            for mode, glob in (("tracking", False), ("global", True)):
-                t0 = time.perf_counter()
-                res = filters.run_filter(jax.random.key(0), f, grid, seq, num_seeds,
-                                         global_localization=glob, fmap=fmaps[mname])
-                m = res.metrics()
-                results[f"{name}/{mname}/{mode}"] = m
-                s = m["summary"]
-                print(f"  {mname} {mode}: RMSE {_cm(s['trans_rmse_m']['median'])} cm / "
-                      f"{_num(s['rot_rmse_deg']['median'])} deg (median), convergence "
-                      f"{_num(s['convergence_time_s']['median'], 1)} s (median), "
-                      f"{s['num_failed']} / {num_seeds} failed, {time.perf_counter() - t0:.0f} s",
-                      flush=True)
+        for mname, mode in runs:
+            f = methods[mname]
+            key = mname.split("+")[0]  # the energy map only depends on the kernel's settings
+            if (key, f.kernel) not in fmaps:
+                fmaps[(key, f.kernel)] = f.prepare(grid, seq.lidar, seq.T_base_laser)
+            t0 = time.perf_counter()
+            res = filters.run_filter(jax.random.key(0), f, grid, seq, num_seeds,
+                                     global_localization=mode == "global",
+                                     fmap=fmaps[(key, f.kernel)])
+            m = res.metrics()
+            results[f"{name}/{mname}/{mode}"] = m
+            s = m["summary"]
+            print(f"  {mname} {mode}: RMSE {_cm(s['trans_rmse_m']['median'])} cm / "
+                  f"{_num(s['rot_rmse_deg']['median'])} deg (median), convergence "
+                  f"{_num(s['convergence_time_s']['median'], 1)} s (median of the converged), "
+                  f"{_num(s['convergence_time_s_median_all'], 1)} s (median of all), "
+                  f"{s['num_failed']} / {num_seeds} failed, {time.perf_counter() - t0:.0f} s",
+                  flush=True)
     # Kidnapping in world empty, AMCL with recovery.
     sim = simulate(grid, SimConfig(world="empty", duration=120.0, seed=0), map_name="OGM_empty",
                    world=worlds.get("empty"))
-    kseq, k, jump = kidnapped(sim.sequence)
-    f = filters.amcl(CONFIGS / "amcl_paper.yaml", recovery_alpha_slow=0.001,
-                     recovery_alpha_fast=0.1)
-    res = filters.run_filter(jax.random.key(0), f, grid, kseq, num_seeds)
+    kseq, k, jump = kidnapped_sequence(sim.sequence, 40.0, 5.0)
+    res = filters.run_filter(jax.random.key(0), methods["AMCL+rec"], grid, kseq, num_seeds)
     err = np.linalg.norm(res.poses[:, :, :2] - kseq.ground_truth[None, :, :2], axis=-1)
     t = kseq.stamps - kseq.stamps[k]
     back = [(t[(err[i] < 0.5) & (t >= 0)][:1]) for i in range(num_seeds)]
     back = np.array([float(b[0]) if len(b) else np.nan for b in back])
     within = float(np.mean(back <= 30.0))
-    results["kidnap/AMCL"] = {"jump_m": jump, "recovery_time_s": [None if np.isnan(b) else b for b in back],
-                              "recovered_within_30s": within}
+    results["kidnap/AMCL+rec"] = {"jump_m": jump, "kidnap_time_s": float(kseq.stamps[k]),
+                                  "recovery_time_s": [None if np.isnan(b) else b for b in back],
+                                  "recovered_within_30s": within}
     print(f"kidnapping in world empty ({jump:.2f} m at {kseq.stamps[k]:.1f} s): AMCL with recovery "
-          f"back within 0.5 m in {100 * within:.0f} % of {num_seeds} runs within 30 s (median "
+          f"back within 0.5 m within 30 s in {100 * within:.0f} % of {num_seeds} runs (median "
           f"{np.nanmedian(back):.1f} s)")
-    print("\n| sequence | AMCL tracking RMSE cm / deg | GMCL tracking RMSE cm / deg | "
-          "AMCL global conv. s (failed) | GMCL global conv. s (failed) |")
-    print("|---|---|---|---|---|")
+    print("\nPose tracking (paper settings), translational / rotational RMSE, median over seeds; "
+          "global localization: median convergence time of the converged seeds [of all seeds, "
+          "failed = never] (failed seeds)")
+    print("| sequence | AMCL tracking cm / deg | GMCL tracking cm / deg | AMCL global | GMCL global "
+          "| AMCL+rec global | GMCL+rec global |")
+    print("|---|---|---|---|---|---|---|")
     for name, _w, _h in SUITE:
         cells = []
-        for mode in ("tracking", "global"):
-            for mname in methods:
-                s = results[f"{name}/{mname}/{mode}"]["summary"]
-                if mode == "tracking":
-                    cells.append(f"{_cm(s['trans_rmse_m']['median'])} / {_num(s['rot_rmse_deg']['median'])}")
-                else:
-                    cells.append(f"{_num(s['convergence_time_s']['median'], 1)} ({s['num_failed']})")
+        for mname, mode in runs:
+            s = results[f"{name}/{mname}/{mode}"]["summary"]
+            if mode == "tracking":
+                cells.append(f"{_cm(s['trans_rmse_m']['median'])} / {_num(s['rot_rmse_deg']['median'])}")
+            else:
+                cells.append(f"{_num(s['convergence_time_s']['median'], 1)} "
+                             f"[{_num(s['convergence_time_s_median_all'], 1)}] ({s['num_failed']})")
         print(f"| {name} | " + " | ".join(cells) + " |")
     (out_dir / "accuracy.json").write_text(json.dumps(results, indent=1) + "\n")
     print(f"# wrote {out_dir / 'accuracy.json'}; {load()}")
@@ -317,6 +322,9 @@ def main() -> None:
     print(f"# map: {OFFICE.name if OFFICE.exists() else 'built-in office'} "
           f"({grid.width} x {grid.height} cells)")
     bench_likelihood_field(grid, args.repeats)
+    if OFFICE.exists():  # the built-in map's table (1 MB) fits the L2 cache, the office's not
+        print("# map: built-in office (640 x 400 cells)")
+        bench_likelihood_field(og.builtin_map(), args.repeats)
     bench_amcl_step(grid, args.repeats)
     if not args.skip_sequences:
         bench_sequences(args.repeats)

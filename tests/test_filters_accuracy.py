@@ -45,26 +45,21 @@ def test_amcl_pose_tracking_within_10_cm(empty):
 
 def test_gmcl_global_localization_converges_and_beats_amcl(empty):
     grid, seq = empty
-    g = filters.run_filter(jax.random.key(0), filters.gmcl(f"{CONFIGS}/gmcl_paper.yaml"), grid,
+    g = filters.run_filter(jax.random.key(0), filters.gmcl(f"{CONFIGS}/gmcl_recovery.yaml"), grid,
                            seq, 10, global_localization=True).metrics()["summary"]
-    a = filters.run_filter(jax.random.key(0), filters.amcl(f"{CONFIGS}/amcl_paper.yaml"), grid,
+    a = filters.run_filter(jax.random.key(0), filters.amcl(f"{CONFIGS}/amcl_recovery.yaml"), grid,
                            seq, 10, global_localization=True).metrics()["summary"]
     assert 1 - g["failed_fraction"] >= 0.9
-    assert g["convergence_time_s"]["median"] < a["convergence_time_s"]["median"]
+    assert g["convergence_time_s_median_all"] < a["convergence_time_s_median_all"]
 
 
 def test_kidnapped_robot_is_recovered_within_30_s(empty):
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from bench_filters import kidnapped
+    from ogm2pgbm_jax.filters.synthetic import kidnapped_sequence
 
     grid, seq = empty
-    kseq, k, jump = kidnapped(seq, t_kidnap=20.0)
+    kseq, k, jump = kidnapped_sequence(seq, 20.0, 5.0)
     assert jump >= 5.0
-    f = filters.amcl(f"{CONFIGS}/amcl_paper.yaml", recovery_alpha_slow=0.001,
-                     recovery_alpha_fast=0.1)
+    f = filters.amcl(f"{CONFIGS}/amcl_recovery.yaml")
     res = filters.run_filter(jax.random.key(0), f, grid, kseq, 10)
     err = np.linalg.norm(res.poses[:, :, :2] - kseq.ground_truth[None, :, :2], axis=-1)
     t = kseq.stamps - kseq.stamps[k]

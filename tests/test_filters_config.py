@@ -39,6 +39,13 @@ def test_paper_configs_load_unchanged():
     assert (g.N_aux_particles, g.crossover_alpha, g.mutation_probability) == (10, 0.5, 0.1)
     assert (g.energy_map_resolution, g.energy_threshold, g.max_particles) == (0.2, 0.05, 2000)
     assert g.max_odom_jump == 2.0
+    for name, factory in (("amcl_recovery.yaml", amcl), ("gmcl_recovery.yaml", gmcl)):
+        r = factory(CONFIGS / name)
+        assert (r.config.recovery_alpha_slow, r.config.recovery_alpha_fast) == (0.001, 0.1)
+        assert r.kernel.recovery
+        base = (a if name.startswith("amcl") else g).replace(recovery_alpha_slow=0.001,
+                                                               recovery_alpha_fast=0.1)
+        assert r.config == base
     # AMCL on the GMCL file: the AMCL it is built on.
     a2 = amcl(CONFIGS / "gmcl_paper.yaml").config
     assert not a2.is_gmcl and a2.max_particles == 2000

@@ -139,8 +139,9 @@ def test_kidnapped_robot_is_recovered():
     assert np.all(err[:, 200:205] > 3.0)   # lost right after
     assert ok.mean() >= 0.5, ok
     assert res.info.num_injected.sum() > 0
-    off = dataclasses.replace(on.config, recovery_alpha_slow=0.0, recovery_alpha_fast=0.0)
-    res_off = run_filter(jax.random.key(3), amcl(off), grid, seq, num_seeds=8)
+    # Recovery off: the same program with both averages' rates at zero (w_fast = w_slow).
+    off = on.params._replace(recovery_alpha_slow=np.float32(0), recovery_alpha_fast=np.float32(0))
+    res_off = run_filter(jax.random.key(3), on, grid, seq, num_seeds=8, params=off)
     assert recovered(res_off)[0].mean() <= 0.125
     assert res_off.info.num_injected.sum() == 0
 
@@ -156,9 +157,10 @@ def test_scan_with_wrong_beam_count(grid, seq, small):
     fmap = small.prepare(grid, LIDAR)
     with pytest.raises(ParameterError, match="181"):
         run_filter_arrays(jax.random.key(0), small, fmap, seq.odom_poses, seq.ranges[:, :90], 2)
+    state = jax.eval_shape(small.init, jax.random.key(0), fmap, small.params, np.zeros(3))
     with pytest.raises(ParameterError, match="beams"):
-        small.step(jax.random.key(0), small.init(jax.random.key(0), fmap, small.params, (2, 9, 0)),
-                   fmap, small.params, np.zeros(3), np.zeros(90))
+        jax.eval_shape(small.step, jax.random.key(0), state, fmap, small.params, np.zeros(3),
+                       np.zeros(90))
 
 
 def test_sequence_without_odometry(grid, seq, small):
@@ -181,3 +183,17 @@ def test_bad_seed_count_and_filter(grid, seq, small):
         run_filter(jax.random.key(0), small, grid, seq, num_seeds=0)
     with pytest.raises(ParameterError, match="Filter"):
         run_filter_arrays(jax.random.key(0), "amcl", None, seq.odom_poses, seq.ranges)
+
+
+def test_kidnapped_sequence_jumps_the_truth_not_the_odometry(seq):
+    from ogm2pgbm_jax.filters.synthetic import kidnapped_sequence
+
+    k_seq, k, jump = kidnapped_sequence(seq, 20.0, 5.0)
+    assert jump >= 5.0 and k == 200
+    gt, odom = k_seq.ground_truth, k_seq.odom
+    assert len(gt) == len(odom) == len(k_seq.ranges) == len(k_seq.stamps) < len(seq.gt_poses)
+    step = np.linalg.norm(np.diff(odom[:, :2], axis=0), axis=1)
+    assert step.max() < 0.2  # 1 m/s at 10 Hz: no jump in the odometry
+    np.testing.assert_array_equal(gt[:k], seq.gt_poses[:k])
+    with pytest.raises(ParameterError, match="never gets"):
+        kidnapped_sequence(seq, 20.0, 500.0)

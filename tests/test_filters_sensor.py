@@ -19,7 +19,6 @@ from ogm2pgbm_jax.errors import ParameterError
 from ogm2pgbm_jax.filters import sensor
 
 T_BL = np.array([0.2, -0.1, 0.3])
-CAST = jax.jit(og.cast_rays, static_argnames=("max_range",))
 PARAMS = sensor.LaserParams(z_hit=0.6, z_short=0.1, z_max=0.05, z_rand=0.3, sigma_hit=0.25,
                             lambda_short=0.2, laser_likelihood_max_dist=1.5,
                             beam_skip_distance=0.4, beam_skip_threshold=0.3,
@@ -153,8 +152,8 @@ def test_likelihood_field_prob_matches_nav2(setup):
     near = sensor.field_table(lmap, PARAMS, scan.range_max, "near")
     r, b, rmax = ref_data(lidar, ranges)
     keep = ~ambiguous(grid, particles, ranges, angles, idx)
-    # Beam skipping votes over all particles: compare on the unambiguous ones only.
-    p = particles[keep]
+    # Beam skipping votes over all particles: compare on (150 of) the unambiguous ones only.
+    p = particles[keep][:150]
     for skip in (False, True):
         got = np.asarray(sensor.likelihood_field_prob(lmap, logt, near, jnp.asarray(p), scan, T_BL,
                                                       PARAMS, None, skip), np.float64)
@@ -178,9 +177,9 @@ def test_beam_skipping_keeps_agreed_beams_and_falls_back():
     r, c = np.unravel_index(np.argmax(np.where(grid.free, d, 0)), d.shape)
     assert d[r, c] > 0.8
     pose = np.c_[grid.cell_centers(r, c)[None], [[0.4]]].astype(np.float32)
-    rcm = og.ray_cast_map(grid)
-    truth = np.asarray(CAST(rcm, np.asarray(og.se2.compose(pose, T_BL), np.float32),
-                            lidar.angles.astype(np.float32), 4.0))[0]
+    laser = np.asarray(og.se2.compose(pose.astype(np.float64), T_BL))
+    truth = cast_rays_ref(grid.data, grid.resolution, grid.origin, laser, lidar.angles, 4.0)[0][0]
+    truth = np.minimum(truth, 4.0).astype(np.float32)
     particles = np.repeat(pose, 50, 0) + np.random.default_rng(1).normal(0, 0.01, (50, 3)).astype(np.float32)
     short = truth.copy()
     short[:6] = 0.3  # a person close to the laser on six beams

@@ -66,6 +66,9 @@ def test_localization_metrics_layout_and_values():
     assert summ["trans_rmse_m"]["median"] == pytest.approx(s0["trans_rmse_m"])
     assert summ["trans_rmse_m"]["count"] == 1 and summ["num_failed"] == 1
     assert summ["converged_fraction"] == 0.5 and summ["failed_fraction"] == 0.5
+    assert summ["convergence_time_s_median_all"] is None  # half failed: the median is "never"
+    three = np.concatenate([est, est[:1]])
+    assert localization_metrics(stamps, three, gt)["summary"]["convergence_time_s_median_all"] == 1.0
 
 
 def test_summary_skips_nan():

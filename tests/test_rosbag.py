@@ -176,7 +176,7 @@ def test_replaces_previous_bag_only_on_success(tmp_path, monkeypatch, fmt, name)
     before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
 
     calls = {"n": 0}
-    real_scan = rb._Messages.scan
+    real_scan = rb.Messages.scan
 
     def failing_scan(self, *args):
         calls["n"] += 1
@@ -184,14 +184,14 @@ def test_replaces_previous_bag_only_on_success(tmp_path, monkeypatch, fmt, name)
             raise RuntimeError("disk on fire")
         return real_scan(self, *args)
 
-    monkeypatch.setattr(rb._Messages, "scan", failing_scan)
+    monkeypatch.setattr(rb.Messages, "scan", failing_scan)
     with pytest.raises(RuntimeError, match="disk on fire"):
         write_bag(make_pgbm(n=25), path, fmt)
     after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     assert after == before  # old bag intact, no scratch directory left
     assert sorted(p.name for p in tmp_path.iterdir()) == [name]
 
-    monkeypatch.setattr(rb._Messages, "scan", real_scan)
+    monkeypatch.setattr(rb.Messages, "scan", real_scan)
     new = make_pgbm(n=25)
     write_bag(new, path, fmt)
     check_bag(path, new)

@@ -20,9 +20,23 @@ from .bim import LIDAR_HEIGHT, IfcMaps, StoreyMap, ifc_to_maps, synthetic_office
 from .pgbm import PgbmConfig, PoseGraphMap, Submap, load_pgbm, ogm_to_pgbm, save_pgbm
 from .sensors import RayCastMap, cast_rays, ray_cast_map
 from .sensors.lidar import LidarSpec
+from .sim import Sequence, SimConfig, load_sequence, save_sequence, simulate
+from . import eval, filters, sim
+from .filters import amcl, gmcl, run_filter
 
 
 __all__ = [
+    "run_filter",
+    "gmcl",
+    "amcl",
+    "sim",
+    "filters",
+    "eval",
+    "simulate",
+    "save_sequence",
+    "load_sequence",
+    "SimConfig",
+    "Sequence",
     "IfcMaps",
     "LIDAR_HEIGHT",
     "StoreyMap",

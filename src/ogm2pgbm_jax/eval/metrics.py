@@ -10,7 +10,9 @@ Convergence (the paper, after Zimmerman et al. 2022): a run has *converged* at t
 stamp where its translation error is at most ``threshold`` (0.5 m); it *failed* if that
 does not happen within the first ``horizon`` (95 %) of the sequence's duration.  The RMSE
 of a run is taken over the converged part (from the convergence stamp on); a run that
-never converges has NaN errors.  Convergence time is measured from the first stamp.
+never converges has NaN errors.  Convergence time is measured from the first stamp.  The
+summary gives statistics over the runs that have a value, and the median convergence time
+over all runs with failed ones counted as infinite (None when half or more fail).
 
 Everything is vectorised over leading (seed) axes and works on numpy arrays; the summary
 statistics skip NaN (a run without a value).
@@ -122,6 +124,11 @@ def localization_metrics(stamps: Any, estimates: Any, reference: Any, threshold:
         for i in range(est.shape[0])
     ]
     n = est.shape[0]
+    # Median over all runs with the failed ones counted as never converging: unlike the
+    # median over the converged runs, it does not favour a method that converges only on
+    # its easy runs.
+    t_all = np.where(conv["failed"], np.inf, conv["convergence_time_s"])
+    med_all = float(np.median(t_all)) if n else float("nan")
     return {
         "threshold_m": threshold,
         "horizon": horizon,
@@ -130,6 +137,7 @@ def localization_metrics(stamps: Any, estimates: Any, reference: Any, threshold:
             "trans_rmse_m": summary(t_rmse),
             "rot_rmse_deg": summary(r_rmse),
             "convergence_time_s": summary(conv["convergence_time_s"]),
+            "convergence_time_s_median_all": num(med_all),
             "converged_fraction": float(conv["converged"].mean()) if n else None,
             "failed_fraction": float(conv["failed"].mean()) if n else None,
             "num_failed": int(conv["failed"].sum()),

@@ -91,7 +91,7 @@ _FIELDS: dict[str, tuple[Any, str]] = {
     "recovery_alpha_slow": (0.0, "param"), "recovery_alpha_fast": (0.0, "param"),
     "recovery_reset": (False, "static"),
     "resample_interval": (1, "param"),
-    "resampler": ("multinomial", "static"),
+    "resampler": ("systematic", "static"),
     "selective_resampling": (False, "static"), "resample_ess_ratio": (0.5, "param"),
     "update_min_d": (0.25, "param"), "update_min_a": (0.2, "param"),
     "dist_threshold": (0.5, "param"),
@@ -168,9 +168,11 @@ class FilterConfig:
     standard-normal quantile, as nav2 does), ``use_kld_sampling``, ``recovery_alpha_slow``,
     ``recovery_alpha_fast``, ``recovery_reset`` (reset the averages after an injection, as
     nav2 does; off: Augmented MCL as published, which recovers a kidnapped robot far more
-    reliably, see :mod:`.core`), ``resample_interval``, ``resampler`` (``multinomial`` = nav2,
-    ``systematic``, ``stratified``, ``residual``), ``selective_resampling`` (resample only
-    when the effective sample size is below ``resample_ess_ratio`` x particles),
+    reliably, see :mod:`.core`), ``resample_interval``, ``resampler`` (``systematic``,
+    the default: O(N) and lower variance; ``multinomial``: nav2's independent draws, a
+    binary search each, 3 ms of a 30-seed step; ``stratified``, ``residual``),
+    ``selective_resampling`` (resample only when the effective sample size is below
+    ``resample_ess_ratio`` x particles),
     ``update_min_d``, ``update_min_a``, ``dist_threshold`` (the convergence test of
     ``pf_update_converged``: all particles within this of their mean in x and y).
     Initial pose (tracking): ``initial_pose_x/y/a``, ``initial_cov_xx/yy/aa``.
@@ -211,7 +213,7 @@ class FilterConfig:
     recovery_alpha_fast: float = 0.0
     recovery_reset: bool = False
     resample_interval: int = 1
-    resampler: str = "multinomial"
+    resampler: str = "systematic"
     selective_resampling: bool = False
     resample_ess_ratio: float = 0.5
     update_min_d: float = 0.25
@@ -251,7 +253,8 @@ class FilterConfig:
                 raise ParameterError(f"{where}: {name} must be {'>' if lo_open else '>='} {lo:g}, "
                                      f"got {getattr(self, name)!r}")
             if hi is not None and v > hi:
-                raise ParameterError(f"{where}: {name} must be <= {hi:g}, got {getattr(self, name)!r}")
+                raise ParameterError(f"{where}: {name} must be <= {hi:g}, got "
+                                     f"{getattr(self, name)!r}")
 
         def choice(name, options):
             v = getattr(self, name)

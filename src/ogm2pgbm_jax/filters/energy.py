@@ -78,6 +78,14 @@ def default_headings(fov: float) -> int:
     return 1 if fov >= 2 * math.pi - 1e-6 else DEFAULT_HEADINGS
 
 
+@jax.jit
+def _energies(rcm, laser_poses, angles, range_max):
+    """Energy of the scan the map predicts at each laser pose (one batched ray cast)."""
+    r = cast_rays(rcm, laser_poses, angles, range_max)
+    valid = jnp.ones(angles.shape, bool)
+    return jax.vmap(lambda rr: scan_energy(rr, valid, range_max))(r)
+
+
 def build_energy_map(
     grid: OccupancyGrid, angles: Any, range_max: float, T_base_laser: Any = (0.0, 0.0, 0.0),
     resolution: float = 0.2, num_headings: int = DEFAULT_HEADINGS, unknown: str = "pass",
@@ -121,17 +129,16 @@ def build_energy_map(
                            np.tile(yaws, len(xy))[:, None]], -1).astype(np.float32)
     laser = np.asarray(se2.compose(base, np.asarray(T_base_laser, np.float32)), np.float32)
     rcm = ray_cast_map(grid, unknown)
-    cast = jax.jit(cast_rays, static_argnames=("max_range",))
-    per_call = max(chunk_rays // max(len(angles), 1), 1)
+    # Chunks of a power-of-two number of poses (padded): few compiled shapes across maps.
+    pow2 = lambda n: 1 << int(math.ceil(math.log2(max(n, 1))))  # noqa: E731
+    per_call = min(pow2(chunk_rays // max(len(angles), 1)), pow2(len(laser)))
     energies = []
     ang = jnp.asarray(angles)
-    valid = jnp.ones(len(angles), bool)
     for i in range(0, len(laser), per_call):
         part = laser[i:i + per_call]
-        if len(part) < per_call and i > 0:  # pad the last chunk: one compiled shape
+        if len(part) < per_call:
             part = np.concatenate([part, np.repeat(part[-1:], per_call - len(part), 0)])
-        r = cast(rcm, jnp.asarray(part), ang, float(range_max))
-        e = jax.vmap(lambda rr: scan_energy(rr, valid, range_max))(r)
+        e = _energies(rcm, jnp.asarray(part), ang, jnp.float32(range_max))
         energies.append(np.asarray(e)[: min(per_call, len(laser) - i)])
     energy = np.concatenate(energies).astype(np.float32)
     order = np.argsort(energy, kind="stable")

@@ -140,11 +140,12 @@ class Info(NamedTuple):
         updated: () bool, the filter updated on this scan.
         jumped: () bool, the odometry jump guard dropped this scan's motion.
         resampled: () bool.
-        ess: () effective sample size before resampling (of the last update).
+        ess: () effective sample size before resampling (the particle count on scans
+            without an update).
         num_active: () int32 particles in use.
         injection: () recovery probability ``max(0, 1 - w_fast / w_slow)``.
         num_injected: () int32 random particles injected.
-        cluster_weight: () weight of the heaviest cluster.
+        cluster_weight: () weight of the heaviest cluster (1 on scans without an update).
     """
 
     pose: jax.Array
@@ -188,7 +189,7 @@ class FilterKernel:
     use_kld_sampling: bool = True
     recovery: bool = False
     recovery_reset: bool = False
-    resampler: str = "multinomial"
+    resampler: str = "systematic"
     selective_resampling: bool = False
     use_optimal_filter: bool = False
     use_intelligent_filter: bool = False

@@ -190,7 +190,8 @@ def _run_impl(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: Fi
         ref, init = carry
         upd, jump = core.gate(ref, odom_t, init, params.update_min_d, params.update_min_a,
                               params.max_odom_jump)
-        return (jnp.where(upd | jump, odom_t, ref), init | upd), jnp.where(upd, 2, jnp.where(jump, 1, 0))
+        mode_t = jnp.where(upd, 2, jnp.where(jump, 1, 0))  # the branch of body() below
+        return (jnp.where(upd | jump, odom_t, ref), init | upd), mode_t
 
     _, mode = jax.lax.scan(gate_step, (jnp.zeros(3, jnp.float32), jnp.asarray(False)), odom)
 
@@ -241,7 +242,8 @@ def run_filter_arrays(
         :class:`~.pf.Info` of (S, T, ...) device arrays.
     """
     if not isinstance(filter, Filter):
-        raise ParameterError(f"expected a Filter from amcl() or gmcl(), got {type(filter).__name__}")
+        raise ParameterError(f"expected a Filter from amcl() or gmcl(), got "
+                             f"{type(filter).__name__}")
     if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
         raise ParameterError(f"num_seeds must be a positive integer, got {num_seeds!r}")
     params = filter.params if params is None else params

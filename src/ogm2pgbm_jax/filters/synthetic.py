@@ -6,8 +6,9 @@ laser pose with Gaussian range noise (``inf`` where nothing is within range); od
 integrates the true base-frame increments with multiplicative noise, so it drifts.  A
 *kidnapping* carries the robot, at ``kidnap_time``, to where the route would have taken it at
 ``kidnap_to_time`` (a later time); it continues from there and its odometry notices
-nothing (the increment across the jump is zero).  No humans, no furniture, no dropouts: the simulator (:mod:`ogm2pgbm_jax.sim`)
-does the real thing.  The result has the attributes :func:`~.runner.sequence_arrays` reads.
+nothing (the increment across the jump is zero).  No humans, no furniture, no dropouts:
+the simulator (:mod:`ogm2pgbm_jax.sim`) does the real thing.  The result has the
+attributes :func:`~.runner.sequence_arrays` reads.
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ BUILTIN_ROUTE = np.array([
     [20.95, 9.4], [27.0, 9.4], [27.0, 8.2], [11.95, 8.2], [11.95, 4.5], [11.95, 8.2],
     [3.45, 8.2], [3.45, 5.0],
 ])
+
+
+_CAST = jax.jit(cast_rays, static_argnames=("max_range",))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,10 +147,46 @@ def synthetic_sequence(
     tbl = np.asarray(T_base_laser, np.float64)
     laser = np.asarray(se2.compose(gt, tbl))
     rcm = ray_cast_map(grid)
-    cast = jax.jit(cast_rays, static_argnames=("max_range",))
-    ranges = np.asarray(cast(rcm, laser.astype(np.float32), lidar.angles.astype(np.float32),
+    ranges = np.asarray(_CAST(rcm, laser.astype(np.float32), lidar.angles.astype(np.float32),
                              float(lidar.range_max)), np.float32)
     ranges = ranges + rng.normal(0, range_noise, ranges.shape).astype(np.float32)
     ranges = np.where(ranges >= lidar.range_max, np.inf, np.maximum(ranges, 0.0)).astype(np.float32)
     return SyntheticSequence(lidar, stamps, ranges, stamps.copy(), odom, stamps.copy(), gt,
                              tbl, name)
+
+
+def kidnapped_sequence(sequence: Any, t_kidnap: float, distance: float = 5.0):
+    """``sequence`` (any :func:`~.runner.sequence_arrays` input) with the robot carried
+    ``distance`` metres at ``t_kidnap`` seconds: from the first scan at or after
+    ``t_kidnap`` on, the scans and the ground truth are those of the first later moment of
+    the run at least ``distance`` from there; the odometry continues smoothly (it does not
+    notice).  Stamps stay evenly spaced.
+
+    Returns:
+        ``(sequence_arrays, k, jump_m)``: the new sequence, the index of the first scan
+        after the kidnapping and the distance jumped.
+    """
+    from .runner import SequenceArrays, sequence_arrays
+
+    arr = sequence_arrays(sequence)
+    if arr.ground_truth is None:
+        raise ParameterError(f"sequence {arr.name!r} has no ground truth to kidnap along")
+    k = int(np.searchsorted(arr.stamps, t_kidnap))
+    if not 0 < k < len(arr.stamps):
+        raise ParameterError(f"kidnap time {t_kidnap} s is outside the sequence")
+    # Measured from the last pose before the jump.
+    d = np.linalg.norm(arr.ground_truth[:, :2] - arr.ground_truth[k - 1, :2], axis=1)
+    later = np.flatnonzero((d >= distance) & (np.arange(len(d)) > k))
+    if not len(later):
+        raise ParameterError(f"the run never gets {distance} m away from where it is at "
+                             f"{t_kidnap} s")
+    j = int(later[0])
+    rel = np.asarray(se2.between(arr.odom[j], arr.odom[j:]))
+    odom = np.concatenate([arr.odom[:k], np.asarray(se2.compose(arr.odom[k - 1], rel))])
+    gt = np.concatenate([arr.ground_truth[:k], arr.ground_truth[j:]])
+    ranges = np.concatenate([arr.ranges[:k], arr.ranges[j:]])
+    dt = float(np.median(np.diff(arr.stamps)))
+    stamps = arr.stamps[0] + dt * np.arange(len(gt))
+    out = SequenceArrays(stamps, ranges, odom, gt, arr.lidar, arr.T_base_laser,
+                         f"{arr.name}-kidnapped")
+    return out, k, float(np.linalg.norm(gt[k, :2] - gt[k - 1, :2]))

@@ -97,7 +97,7 @@ def _typestore(fmt: str) -> Any:
     return get_typestore(Stores.ROS2_HUMBLE)
 
 
-class _Messages:
+class Messages:
     """Builds the messages of one format from plain numbers."""
 
     def __init__(self, fmt: str) -> None:
@@ -235,7 +235,7 @@ def _twists(poses: np.ndarray, stamps: np.ndarray, traj: np.ndarray) -> np.ndarr
     return twist
 
 
-def _resolve_format(path: Path, fmt: str | None) -> str:
+def resolve_format(path: Path, fmt: str | None) -> str:
     suffix = path.suffix.lower()
     if fmt is None:
         if suffix == ".bag":
@@ -295,7 +295,7 @@ def _qos(transient_local: bool, depth: int) -> Any:
     )
 
 
-class _BagSink:
+class BagSink:
     """Connections and ``write`` of one open rosbags writer, for either format."""
 
     def __init__(self, writer: Any, fmt: str, store: Any) -> None:
@@ -314,8 +314,8 @@ def _write_messages(
     topics: dict[str, str], frames: dict[str, str],
 ) -> None:
     """All messages, in time order: the static TF, then per node /tf, /odom, /scan."""
-    m = _Messages(fmt)
-    sink = _BagSink(writer, fmt, m.store)
+    m = Messages(fmt)
+    sink = BagSink(writer, fmt, m.store)
     c_static = sink.connection("/tf_static", "tf2_msgs/msg/TFMessage", latched=True, depth=1)
     c_tf = sink.connection("/tf", "tf2_msgs/msg/TFMessage", latched=False, depth=100)
     c_odom = sink.connection(topics["odom"], "nav_msgs/msg/Odometry", latched=False, depth=10)
@@ -401,7 +401,7 @@ def write_bag(
     path = Path(path)
     if not path.name or path.name in (".", ".."):
         raise ParameterError(f"{path}: not a bag name")
-    fmt = _resolve_format(path, format)
+    fmt = resolve_format(path, format)
     for what, name in (("scan_topic", scan_topic), ("odom_topic", odom_topic)):
         if not isinstance(name, str) or not name.startswith("/") or name in ("/tf", "/tf_static"):
             raise ParameterError(f"{what} must be an absolute topic name other than /tf, "

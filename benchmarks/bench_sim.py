@@ -82,9 +82,14 @@ def main() -> None:
     header(f"bench_sim: {name}, world {args.world}, {args.agents} humans, {args.duration:g} s")
     cfg = SimConfig(world=args.world, num_agents=args.agents, duration=args.duration,
                     seed=args.seed)
-    t0 = time.perf_counter()
+    import os
+
+    # The wall times depend on what else runs on the machine: the load average and the
+    # process's CPU seconds (all threads) are printed with them.
+    print(f"# load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPU(s)")
+    t0, c0 = time.perf_counter(), time.process_time()
     res = simulate(bim, cfg)
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
     seq = res.sequence
     rays = seq.num_scans * seq.num_beams
     print(f"{seq.num_scans} scans x {seq.num_beams} beams = {rays / 1e6:.2f} M rays, "
@@ -94,11 +99,13 @@ def main() -> None:
     for stage, sec in res.timings.items():
         print(f"{stage:<10} {sec:>8.2f}" + ("   (first call: includes JIT compilation)"
                                              if stage == "scans" else ""))
-    print(f"{'total':<10} {total:>8.2f}   (first sequence of the process)")
-    t0 = time.perf_counter()
+    print(f"{'total':<10} {total:>8.2f}   (first sequence of the process; {cpu:.1f} CPU s)")
+    t0, c0 = time.perf_counter(), time.process_time()
     again = simulate(bim, cfg, world=res.world)
-    print(f"{'again':<10} {time.perf_counter() - t0:>8.2f}   (warm; scans "
-          f"{again.timings['scans']:.2f} s = {again.timings['scans'] / rays * 1e9:.0f} ns/ray)")
+    print(f"{'again':<10} {time.perf_counter() - t0:>8.2f}   (warm, same world; "
+          f"{time.process_time() - c0:.1f} CPU s; scans {again.timings['scans']:.2f} s = "
+          f"{again.timings['scans'] / rays * 1e9:.0f} ns/ray; load average "
+          f"{os.getloadavg()[0]:.1f})")
 
     # ---- kernels -----------------------------------------------------------------------
     lidar = seq.lidar

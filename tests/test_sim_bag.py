@@ -155,3 +155,41 @@ def test_carmen_without_scans(tmp_path):
     path.write_text("ODOM 0 0 0 0 0 0 0.5 host 0.5\n")
     with pytest.raises(Ogm2PgbmError, match="no FLASER or ROBOTLASER1 scan"):
         load_carmen(path)
+
+
+def _robotlaser(ranges, robot, offset, ts):
+    """A ROBOTLASER1 line: start -1 rad, 0.5 rad steps, max range 8 m, no remissions; the
+    laser ``offset`` metres ahead of the robot pose."""
+    x, y, th = robot
+    lx, ly = x + offset * np.cos(th), y + offset * np.sin(th)
+    fields = ["ROBOTLASER1", "0", "-1.0", "1.5", "0.5", "8.0", "0.01", "0", str(len(ranges))]
+    fields += [repr(float(r)) for r in ranges] + ["0"]
+    fields += [repr(float(v)) for v in (lx, ly, th, x, y, th)]
+    fields += ["0.3", "0.0", "0.5", "0.2", "0.0", repr(ts), "host", repr(ts)]
+    return " ".join(fields)
+
+
+def test_synthetic_robotlaser1_log(tmp_path):
+    path = tmp_path / "r.log"
+    lines = [_robotlaser([1.0, 2.0, 8.0, 3.0], (1.0, 2.0, np.pi / 2), 0.2, 10.25),
+             _robotlaser([1.5, 0.0, 2.5, 3.5], (1.5, 2.0, np.pi / 2), 0.2, 10.5)]
+    path.write_text("\n".join(lines) + "\n")
+    seq = load_carmen(path)
+    assert seq.num_scans == 2 and seq.num_beams == 4
+    np.testing.assert_allclose(seq.lidar.angles, [-1.0, -0.5, 0.0, 0.5])
+    assert seq.lidar.range_max == 8.0
+    # Readings at the maximum range and readings <= 0 are no return.
+    np.testing.assert_array_equal(seq.ranges, np.float32([[1.0, 2.0, np.inf, 3.0],
+                                                          [1.5, np.inf, 2.5, 3.5]]))
+    # Ground truth = the robot poses; the laser's pose on the base from the first line.
+    np.testing.assert_array_equal(seq.gt_poses, [[1.0, 2.0, np.pi / 2], [1.5, 2.0, np.pi / 2]])
+    np.testing.assert_allclose(seq.T_base_laser, [0.2, 0.0, 0.0], atol=1e-12)
+    assert seq.start_time == 10 and list(seq.scan_stamps) == [0.25, 0.5]
+    # Without ODOM lines the odometry is the scans' pose fields.
+    np.testing.assert_array_equal(seq.odom_poses, seq.gt_poses)
+    # A line with a field missing names the file and the line.
+    path.write_text(lines[0] + "\n" + lines[1].rsplit(" ", 1)[0] + "\n")
+    with pytest.raises(Ogm2PgbmError) as e:
+        load_carmen(path)
+    assert str(e.value).endswith("r.log:2: ROBOTLASER1 with 4 readings and 0 remissions needs "
+                                 "28 fields, found 27") and "\n" not in str(e.value)

@@ -11,7 +11,10 @@ from ogm2pgbm_jax import se2
 from ogm2pgbm_jax.errors import Ogm2PgbmError
 from ogm2pgbm_jax.maps.distance import distance_field
 from ogm2pgbm_jax.sim import LidarNoise, OdometryNoise, SimConfig, save_simulation, simulate
-from ogm2pgbm_jax.sim.simulate import render_preview
+from ogm2pgbm_jax.sim.agents import plan_agents
+from ogm2pgbm_jax.sim.motion import RobotRoute, simulate_motion
+from ogm2pgbm_jax.sim.simulate import SUITE_AGENTS, render_preview
+from ogm2pgbm_jax.sim.world import make_world
 from reference.raycast_ref import cast_rays_ref
 from reference.sim_agents_ref import disc_clearance, ray_humans_ref
 
@@ -58,6 +61,35 @@ def reference_ranges(res, idx):
     r = np.minimum(static, humans)
     valid = (r >= lidar.range_min) & (r <= lidar.range_max)
     return np.where(valid, r, np.inf), humans
+
+
+def tour(bim, world_name, seed, humans, rooms=None, duration=120.0):
+    """The robot's and the humans' motion of a suite sequence (no scans): world, config,
+    humans' plan and the motion."""
+    n, mode = SUITE_AGENTS[world_name]
+    cfg = SimConfig(world=world_name, seed=seed, num_agents=n if humans else 0,
+                    agent_mode=mode, duration=duration)
+    world = make_world(bim, world_name, seed, rooms=rooms)
+    plan = plan_agents(world, cfg.num_agents, cfg.resolved_agent_mode, cfg.agents, seed,
+                       avoid_xy=world.start_xy)
+    m = simulate_motion(world, cfg.robot, plan, cfg.agents, duration, cfg.rate,
+                        route=RobotRoute(world, cfg.robot))
+    return world, cfg, plan, m
+
+
+def collisions(world, cfg, m, every_human=1):
+    """(robot steps overlapping an obstacle, robot-human contacts, human steps overlapping
+    an obstacle), exact disc-against-cell-squares tests at every ground-truth step."""
+    g = world.solid
+    r_robot, r_human = cfg.robot.radius, cfg.agents.radius
+    d = disc_clearance(g.data, g.resolution, g.origin, m.poses[:, :2], r_robot)
+    robot = int((d < r_robot).sum())
+    if m.agent_xy.shape[1] == 0:
+        return robot, 0, 0
+    gap = np.hypot(*(m.agent_xy - m.poses[:, None, :2]).transpose(2, 0, 1))
+    dh = disc_clearance(g.data, g.resolution, g.origin,
+                        m.agent_xy[::every_human].reshape(-1, 2), r_human)
+    return robot, int((gap < r_robot + r_human).sum()), int((dh < r_human).sum())
 
 
 def scans_with_humans(res, count=12):
@@ -125,6 +157,23 @@ def test_no_collisions_at_any_ground_truth_step(exact, noisy):
         dh = disc_clearance(world.solid.data, world.solid.resolution, world.solid.origin,
                             pts, res.config.agents.radius)
         assert dh.min() >= res.config.agents.radius
+
+
+def test_robot_never_waits_for_a_human_that_waits_for_it(bim):
+    """Disaster, seed 3, six humans heading for the main door: one steps aside into a room
+    for the robot and waits there for the robot to leave.  The robot, turned towards its next
+    goal, drives away from it (a human it drives away from does not hold it), so neither
+    waits for ever: the tour goes on through every room (it stopped after 7 of 11 rooms when
+    any human within the zone held the robot), without a collision."""
+    world, cfg, plan, m = tour(bim, "disaster", 3, humans=True)
+    assert plan.num_agents == 6 and plan.mode == "evacuate"
+    assert m.visited == list(range(world.rooms.num_rooms)) == sorted(world.reachable)
+    assert set(m.goals) == set(world.reachable)
+    assert collisions(world, cfg, m) == (0, 0, 0)
+    # Nobody stands still for long: the robot moves in every 10 s window.
+    v = np.hypot(*np.diff(m.poses[:, :2], axis=0).T)
+    moved = np.add.reduceat(v, np.arange(0, len(v), 2000))
+    assert moved.min() > 1.0
 
 
 def test_motion_limits(exact):

@@ -1,17 +1,27 @@
 """The paper's six-sequence suite (1-1 .. 3-2) with the default settings, on the built-in
 office and on the paper's building (OGM_empty): overlap levels, every room visited, no
 collision at any ground-truth step, ranges consistent with a numpy reference ray cast of the
-same world at the same instant."""
+same world at the same instant; and the robot's tour (motion only) of every world for seeds
+0..9 on both buildings.
+
+Twelve 120 s sequences and 120 tours take minutes on two cores: these run only with
+``OGM2PGBM_ACCURACY=1`` (``pytest -s`` prints the overlap of each sequence and each tour).
+"""
+
+import os
 
 import numpy as np
 import pytest
 from conftest import SHARED_DATA
-from test_sim_run import reference_ranges
+from test_sim_run import collisions, reference_ranges, tour
 
 import ogm2pgbm_jax as og
-from ogm2pgbm_jax.sim import SUITE, SimConfig, simulate
+from ogm2pgbm_jax.sim import SUITE, WORLDS, SimConfig, find_rooms, simulate
 from ogm2pgbm_jax.sim.simulate import suite_configs
 from reference.sim_agents_ref import disc_clearance
+
+pytestmark = pytest.mark.skipif(os.environ.get("OGM2PGBM_ACCURACY") != "1",
+                                reason="slow: set OGM2PGBM_ACCURACY=1")
 
 OGM_EMPTY = SHARED_DATA / "maps" / "ogm2pgbm_office" / "OGM_empty.yaml"
 OVERLAP = {"empty": (0.95, 1.0), "reality": (0.45, 0.80), "disaster": (0.15, 0.45)}
@@ -98,3 +108,32 @@ def test_ranges_consistent_with_reference(suite):
         assert close[both].mean() > 0.995, name
         # Validity agrees but for the 0.5 % dropouts and noise at the range limits.
         assert (np.isfinite(got) == np.isfinite(want)).mean() > 0.985, name
+
+
+@pytest.fixture(scope="module", params=["builtin", "OGM_empty"])
+def building(request):
+    if request.param == "builtin":
+        bim = og.builtin_map()
+    elif not OGM_EMPTY.exists():
+        pytest.skip("../shared/data not present")
+    else:
+        bim = og.load_map(OGM_EMPTY)
+    return request.param, bim, find_rooms(bim)
+
+
+@pytest.mark.parametrize("world_name", WORLDS)
+def test_every_room_visited_for_ten_seeds(building, world_name):
+    """Seeds 0..9, without and with humans: every room visited, no collision (the robot and
+    the humans at every ground-truth step)."""
+    label, bim, rooms = building
+    bad = []
+    for seed in range(10):
+        for humans in (False, True):
+            world, cfg, plan, m = tour(bim, world_name, seed, humans, rooms=rooms)
+            hits = collisions(world, cfg, m)
+            print(f"{label} {world_name:<8} seed {seed} humans {plan.num_agents}: rooms "
+                  f"{len(m.visited)}/{rooms.num_rooms}, collisions {hits}, waited "
+                  f"{m.wait_time:.1f} s, path {m.path_length:.1f} m")
+            if m.visited != list(range(rooms.num_rooms)) or hits != (0, 0, 0):
+                bad.append((seed, humans, m.visited, hits))
+    assert not bad

@@ -22,7 +22,9 @@ at a goal: of its next leg).
   robot) to the nearest spot 0.4 m outside the zone, waits there while the zone covers its
   way back, and retraces it to its path.
 * The robot brakes to a stop when a human is within ``zone`` of the zone's path points over
-  its braking distance plus ``lookahead`` (a human beside it does not stop it driving away).
+  its braking distance plus ``lookahead`` and that stretch of path comes closer to the human
+  than the robot is now (a human beside or behind it, e.g. one that stepped aside for it and
+  waits for it to leave, does not stop it driving away).
   Neither takes a step that brings them closer than ``robot radius + human radius +
   safety_margin``; the robot would stop dead (counted as an ``emergency_stop``).
 * A robot held ``patience`` seconds (and standing) plans round the humans in its way (discs
@@ -587,6 +589,12 @@ def simulate_motion(world: World, robot: RobotSpec, agents: AgentPlan, spec: Age
                 zl = zpts[1:k_look]
                 dd = np.hypot(zl[:, None, 0] - a_xy[None, :, 0], zl[:, None, 1] - a_xy[None, :, 1])
                 near = dd.min(axis=0) < zone - 0.02
+                if near.any() and len(zl) > 1:
+                    # Only a human the path ahead comes closer to holds the robot: one it
+                    # drives away from (e.g. one that stepped aside for it and waits for it
+                    # to leave) does not, or the two would wait for each other for ever.
+                    d_now = np.hypot(a_xy[:, 0] - x, a_xy[:, 1] - y)
+                    near &= dd[1:].min(axis=0) < d_now - 1e-9
                 if near.any():
                     target = 0.0
                     blockers = a_xy[near]

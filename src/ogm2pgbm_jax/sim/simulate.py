@@ -395,6 +395,20 @@ def render_preview(result: SimResult, path: str | os.PathLike, title: str | None
     cbar.set_label("time [s]")
     ax.plot(*xy[0], "o", color="tab:green", ms=6, mec="k", label="start")
     ax.plot(*xy[-1], "s", color="tab:red", ms=6, mec="k", label="end")
+    # Legend entries for what the images show (proxies: images have no legend handles).
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Patch(color=(0.1, 0.35, 1.0, 0.55), label="BIM map"),
+        Patch(color="0.15", label="world (LiDAR plane)"),
+        Patch(color="0.70", label="glass, table tops"),
+        Patch(color="0.82", label="outside (unknown)"),
+        Line2D([], [], color=plt.get_cmap("viridis")(0.6), lw=2.5, label="robot (colour = time)"),
+        Line2D([], [], color="0.45", lw=0.8, label="humans' paths"),
+        Line2D([], [], marker="o", ls="", color="tab:green", mec="k", label="start"),
+        Line2D([], [], marker="s", ls="", color="tab:red", mec="k", label="end"),
+    ]
     seq = result.sequence
     ax.set_title(title or (f"{seq.name}: world {world.name}, {result.agents.num_agents} humans, "
                            f"{seq.duration:.0f} s, Scan-BIM overlap {result.overlap:.2f}"),
@@ -409,8 +423,8 @@ def render_preview(result: SimResult, path: str | os.PathLike, title: str | None
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
-    ax.legend(loc="lower left", fontsize=7)
-    fig.tight_layout()
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0.0, 0.06, 1.0, 1.0))
     path = Path(path)
     with atomic_write(path) as f:
         fig.savefig(f, format="png", dpi=dpi, metadata={"Software": None})

@@ -14,7 +14,7 @@ from conftest import SHARED_DATA
 import ogm2pgbm_jax as og
 from ogm2pgbm_jax import se2
 from ogm2pgbm_jax.align import (Field, align_maps, align_points, deviation_map, distance_target,
-                                occupied_points, points_loss, sample, start_grid)
+                                face_points, occupied_points, points_loss, sample, start_grid)
 from ogm2pgbm_jax.errors import ParameterError
 from ogm2pgbm_jax.maps import OccupancyGrid
 
@@ -192,6 +192,22 @@ def test_different_resolutions_need_permission():
     m = align_maps(coarse, grid, allow_resample=True, num_starts=1, steps=20)
     dt, dyaw = pose_error(np.zeros(3), m.pose)
     assert dt < 0.05 and dyaw < 0.5
+
+
+def test_unknown_source_points_is_an_error():
+    grid = og.builtin_map()
+    with pytest.raises(ParameterError, match="source_points must be one of .*'corners'"):
+        align_maps(grid, grid, source_points="corners")
+
+
+def test_face_points_are_the_occupied_cells_next_to_free_space():
+    data = np.zeros((9, 9), np.int8)
+    data[2:7, 2:7] = 100                      # a 5 x 5 block: 16 border cells, 9 inside
+    grid = OccupancyGrid(data, 0.1)
+    faces = face_points(grid)
+    assert len(faces) == 16
+    r, c = grid.world_to_cell(faces)
+    assert ((r == 2) | (r == 6) | (c == 2) | (c == 6)).all()
 
 
 def test_empty_source_is_an_error():

@@ -4,12 +4,14 @@ deviation maps."""
 
 from .core import (
     LOSSES,
+    SOURCE_POINTS,
     AlignResult,
     DeviationMap,
     MapAlignment,
     align_maps,
     align_points,
     deviation_map,
+    face_points,
     occupied_points,
     points_loss,
     robust,
@@ -21,6 +23,7 @@ from .sensor import SensorFit, SensorModel, fit_sensor_model, sequence_log_likel
 
 __all__ = [
     "LOSSES",
+    "SOURCE_POINTS",
     "AlignResult",
     "DeviationMap",
     "Field",
@@ -31,6 +34,7 @@ __all__ = [
     "align_points",
     "deviation_map",
     "distance_target",
+    "face_points",
     "fit_sensor_model",
     "occupancy_target",
     "occupied_points",

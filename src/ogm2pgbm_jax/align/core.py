@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import se2
 from ..errors import ParameterError
-from ..maps.grid import OccupancyGrid
+from ..maps.grid import OccupancyGrid, grid_to_world
 from ..gbl.lm import levenberg_marquardt
 from ..robust import ROBUST, robust_cost
 from .field import Field, distance_target, sample
@@ -312,6 +312,27 @@ def occupied_points(grid: OccupancyGrid) -> np.ndarray:
     return grid.cell_centers(rows, cols)
 
 
+def face_points(grid: OccupancyGrid) -> np.ndarray:
+    """(N, 2) map-frame centres of the occupied cells next to a free cell (8-neighbourhood):
+    the obstacle surfaces a scan or a SLAM map actually shows.  Aligning these, not every
+    occupied cell, keeps furniture standing against a wall from pulling the wall (the cells of
+    the merged blob near the wall would otherwise sit at a distance of about one cell from the
+    target wall and drag the fit by a few centimetres)."""
+    free = cv2.dilate(grid.free.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    rows, cols = np.nonzero(grid.occupied & free)
+    return grid.cell_centers(rows, cols)
+
+
+SOURCE_POINTS = ("faces", "occupied")
+
+
+def _similarity(pose: np.ndarray, scale: float, xy: np.ndarray) -> np.ndarray:
+    """``s R p + t`` of map-frame points (N, 2)."""
+    c, s_ = math.cos(pose[2]), math.sin(pose[2])
+    return np.stack([pose[0] + scale * (c * xy[:, 0] - s_ * xy[:, 1]),
+                     pose[1] + scale * (s_ * xy[:, 0] + c * xy[:, 1])], -1)
+
+
 def deviation_map(source: OccupancyGrid, target: OccupancyGrid, pose: Any, scale: float = 1.0,
                   tol: float = 0.1) -> DeviationMap:
     """Compare the obstacles of ``source`` moved by ``(pose, scale)`` with ``target``."""
@@ -330,6 +351,20 @@ def deviation_map(source: OccupancyGrid, target: OccupancyGrid, pose: Any, scale
     src = np.zeros(target.height * target.width, bool)
     src[inside] = source.occupied[sr[inside], sc[inside]]
     src = src.reshape(target.shape)
+    # ... and every source obstacle cell, sub-sampled at half the target's cell size, is
+    # splatted forward into the target cells it covers: a thin surface (a scan-built wall, a
+    # table leg) on a lattice rotated against the target's would otherwise fall between the
+    # target cell centres in places.
+    k = max(1, int(math.ceil(2.0 * source.resolution * scale / target.resolution)))
+    orow, ocol = np.nonzero(source.occupied)
+    if len(orow):
+        sub = (np.arange(k) + 0.5) / k
+        du, dv = np.meshgrid(sub, sub)
+        uv = np.stack([ocol[:, None] + du.ravel()[None], orow[:, None] + dv.ravel()[None]], -1)
+        xy = grid_to_world(uv.reshape(-1, 2), np.asarray(source.origin), source.resolution)
+        fr, fc = target.world_to_cell(_similarity(pose, scale, xy))
+        ok = (fr >= 0) & (fr < target.height) & (fc >= 0) & (fc < target.width)
+        src[fr[ok], fc[ok]] = True
     dist_target = distance_field(target)
     unexplained = src & (dist_target > tol)
     faces = target.occupied & (cv2.dilate(target.free.astype(np.uint8), np.ones((3, 3))) > 0)
@@ -397,6 +432,7 @@ def align_maps(
     allow_resample: bool = False,
     deviation_tol: float = 0.1,
     max_dist: float = 2.0,
+    source_points: str = "faces",
 ) -> MapAlignment:
     """Align the obstacles of ``source`` to ``target``; return the transform taking source
     map coordinates into the target map frame, and the deviation map.
@@ -404,6 +440,10 @@ def align_maps(
     The maps must share a resolution unless ``allow_resample`` (the source obstacles are then
     compared on the target's grid).  ``num_starts`` guesses (at most; see :func:`start_grid`)
     are optimised in one vmapped call, the best is refined by Levenberg-Marquardt.
+
+    ``source_points``: which source cells are aligned: ``faces`` (occupied cells next to free
+    space, :func:`face_points`; the occupied cells when there is none) or ``occupied`` (every
+    occupied cell).  Both are evenly subsampled to at most ``max_points``.
     """
     if not isinstance(source, OccupancyGrid) or not isinstance(target, OccupancyGrid):
         raise ParameterError("align_maps: source and target must be OccupancyGrid maps")
@@ -412,9 +452,15 @@ def align_maps(
             f"align_maps: source resolution {source.resolution:g} m differs from target "
             f"{target.resolution:g} m; pass allow_resample=True to compare them on the target grid"
         )
+    if source_points not in SOURCE_POINTS:
+        raise ParameterError(f"align_maps: source_points must be one of {SOURCE_POINTS}, "
+                             f"got {source_points!r}")
     pts = occupied_points(source)
     if len(pts) == 0:
         raise ParameterError("align_maps: empty source (the source map has no occupied cell)")
+    if source_points == "faces":
+        faces = face_points(source)
+        pts = faces if len(faces) else pts
     if len(pts) > max_points:   # an even, deterministic subsample
         pts = pts[np.linspace(0, len(pts) - 1, max_points).round().astype(int)]
     starts = start_grid(init, num_starts, search_xy, search_yaw_deg)

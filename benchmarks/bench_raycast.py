@@ -7,19 +7,25 @@ Three query sets of about ``--rays`` rays each:
   random-scan  random poses in free space, each with a full circle of beams (random yaw);
   random-rays  every ray its own random pose and direction (one beam per pose);
   grid-scan    a regular grid of poses over the free space, a full circle of beams each.
+
+Times are the minimum over ``--repeats`` calls (the machine is shared: the minimum is the
+least disturbed figure); cpu_ns is the process CPU time per ray (both XLA threads), which
+varies less with the load; the load average is printed at start and end.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from _harness import SHARED, header, timed, timed_numpy  # noqa: E402
+from _harness import SHARED, header, timed_numpy  # noqa: E402
 from reference.raycast_ref import cast_rays_ref  # noqa: E402
 
 import ogm2pgbm_jax as og  # noqa: E402
@@ -52,7 +58,7 @@ def main() -> None:
     ap.add_argument("--map", type=Path, default=None)
     ap.add_argument("--rays", type=int, default=1_000_000)
     ap.add_argument("--max-range", type=float, default=10.0)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-numpy", action="store_true")
     args = ap.parse_args()
 
@@ -67,15 +73,25 @@ def main() -> None:
     rcm = og.ray_cast_map(grid)
     cast = jax.jit(og.cast_rays, static_argnames=("max_range",))
     rng = np.random.default_rng(0)
-    print(f"{'query':<12} {'rays':>9} {'jit_s':>7} {'jax_ns/ray':>11} {'numpy_ns/ray':>13} {'ratio':>7}  agree")
+    print(f"# load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{'query':<12} {'rays':>9} {'jit_s':>7} {'jax_ns/ray':>11} {'cpu_ns':>7} {'numpy_ns/ray':>13} {'ratio':>7}  agree")
     for label, (poses, angles) in query_sets(grid, args.rays, rng).items():
         poses_d = jax.numpy.asarray(poses, jax.numpy.float32)
         angles_d = jax.numpy.asarray(angles, jax.numpy.float32)
         n = poses.shape[0] * angles.shape[0]
-        first, med, ranges = timed(lambda: cast(rcm, poses_d, angles_d, args.max_range), args.repeats)
-        jax_ns = med / n * 1e9
+        t0 = time.perf_counter()
+        ranges = jax.block_until_ready(cast(rcm, poses_d, angles_d, args.max_range))
+        first = time.perf_counter() - t0
+        wall, cpu = [], []
+        for _ in range(args.repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            jax.block_until_ready(cast(rcm, poses_d, angles_d, args.max_range))
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        best = min(wall)
+        jax_ns, cpu_ns = best / n * 1e9, min(cpu) / n * 1e9
         if args.skip_numpy:
-            print(f"{label:<12} {n:>9} {first - med:>7.2f} {jax_ns:>11.1f} {'-':>13} {'-':>7}")
+            print(f"{label:<12} {n:>9} {first - best:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {'-':>13} {'-':>7}")
             continue
         np_s, (strict, _) = timed_numpy(
             lambda: cast_rays_ref(grid.data, grid.resolution, grid.origin, poses, angles, args.max_range)
@@ -83,9 +99,10 @@ def main() -> None:
         np_ns = np_s / n * 1e9
         agree = np.mean(np.abs(np.asarray(ranges) - strict) <= grid.resolution * (1 + 1e-4))
         print(
-            f"{label:<12} {n:>9} {first - med:>7.2f} {jax_ns:>11.1f} {np_ns:>13.1f} "
+            f"{label:<12} {n:>9} {first - best:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {np_ns:>13.1f} "
             f"{np_ns / jax_ns:>6.1f}x  {agree:.5f}"
         )
+    print(f"# load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -166,3 +166,51 @@ def test_shared_maps_against_reference(path, unknown):
     grid = og.load_map(path)
     rng = np.random.default_rng(5)
     check_against_reference(grid, poses_in(grid, 200, rng), np.linspace(-np.pi, np.pi, 500, endpoint=False) + 1e-3, 10.0, unknown)
+
+
+def _quadrant_clearance_brute(stop, reach):
+    """Square-to-square distance to the nearest stop cell ahead, per quadrant (loops)."""
+    obs = np.argwhere(stop)
+    out = np.empty((4, *stop.shape))
+    for q in range(4):
+        sx, sy = (-1 if q & 1 else 1), (-1 if q >> 1 else 1)  # q = (dx < 0) + 2 (dy < 0)
+        for r in range(stop.shape[0]):
+            for c in range(stop.shape[1]):
+                ahead = obs[((obs[:, 0] - r) * sy >= 0) & ((obs[:, 1] - c) * sx >= 0)]
+                gaps = np.maximum(np.abs(ahead - [r, c]) - 1, 0)
+                d = np.hypot(gaps[:, 0], gaps[:, 1]).min() if len(ahead) else np.inf
+                out[q, r, c] = min(d, reach + 1)
+    return out
+
+
+def test_quadrant_clearance_matches_brute_force():
+    from ogm2pgbm_jax.sensors._raycast_fields import quadrant_clearance
+
+    rng = np.random.default_rng(6)
+    for density in (0.01, 0.05, 0.2):
+        stop = rng.random((19, 27)) < density
+        expected = _quadrant_clearance_brute(stop, 5)
+        np.testing.assert_allclose(quadrant_clearance(stop, reach=5), expected, atol=1e-5)
+
+
+def test_stored_field_never_exceeds_true_clearance():
+    # The int16 field (rounded down, minus the margin) must stay a valid bound in every plane.
+    grid = diagonal_walls_map()
+    stop = grid.data == 100
+    exact = _quadrant_clearance_brute(stop, 10**6)
+    field = np.asarray(og.ray_cast_map(grid).field).astype(np.float64) / 64
+    inner = field[:, 1:-2, 1:-1]
+    assert np.all(inner[:, stop] == -1.0) and np.all(field[:, -1] == -2.0)
+    assert np.all(inner[:, ~stop] <= exact[:, ~stop])
+    assert np.all(inner[:, ~stop] >= 0)
+
+
+def test_sincos_accuracy():
+    from ogm2pgbm_jax.sensors._raycast_fields import sincos
+
+    rng = np.random.default_rng(7)
+    x = np.r_[rng.uniform(-1e4, 1e4, 20000), np.arange(-8, 9) * (np.pi / 4), 0.0, -0.0]
+    x = x.astype(np.float32)
+    s, c = (np.asarray(a, np.float64) for a in jax.jit(sincos)(x))
+    np.testing.assert_allclose(s, np.sin(x.astype(np.float64)), rtol=0, atol=2e-7)
+    np.testing.assert_allclose(c, np.cos(x.astype(np.float64)), rtol=0, atol=2e-7)

@@ -3,7 +3,11 @@ an exact grid traversal.
 
 Every cell stores its *clearance*: the radius of a disc that is free of obstacle squares
 around **any** point of the cell (see :func:`~ogm2pgbm_jax.maps.distance.clearance_field`).
-A ray may jump that far from wherever it is in the cell without touching an obstacle.  Near
+A ray may jump that far from wherever it is in the cell without touching an obstacle.  The
+field holds one clearance per direction quadrant (signs of dx, dy): a ray can only meet the
+obstacles ahead of it, so it only needs the clearance to those
+(:func:`~ogm2pgbm_jax.sensors._raycast_fields.quadrant_clearance`); rays along walls they do
+not approach then jump instead of walking cell by cell.  Near
 obstacles the clearance falls to zero and the ray advances cell by cell (Amanatides & Woo
 traversal with an explicit cell index), so it never slips through a corner: a one-cell-thick
 diagonal wall stops it.  The reported range is the distance to the boundary of the first
@@ -17,6 +21,11 @@ Speed on the CPU comes from avoiding lock-step divergence (REFERENCE section 8):
 * rounds of a few A steps then a few B steps run on every ray; the stragglers left after the
   fixed rounds are compacted into arrays of a quarter of the size (and so on), so no ray
   waits for the slowest one.
+
+The field is int16 in 1/64 cells (rounded down, so never larger than the true clearance): a
+quarter of the float32 memory per plane, so the four planes of a large map stay in cache.
+Direction cosines use a polynomial sincos (XLA's CPU sin / cos cost as much as the whole
+setup).
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..maps.distance import clearance_field
 from ..maps.grid import OccupancyGrid, world_to_grid
+from ._raycast_fields import QUADRANTS, quadrant_clearance, sincos
 
 # Clearance is shrunk by this many cells so that float32 rounding of a landing point cannot
 # touch the obstacle that bounds the disc.
@@ -39,11 +49,18 @@ _PARK = 0.5
 # Value of the one-cell frame around the map: zero clearance, so a ray entering the map from
 # outside crosses it cell by cell.  Rays leaving the map are past their end already.
 _FRAME = 0.0
-_MAX_CLEARANCE = 1e6
+# The field is stored as int16 in units of 1 / _SCALE cells.
+_SCALE = 64
+_MAX_CLEARANCE = 32767 // _SCALE - 1
+# Quadrant clearance is computed exactly up to this many cells (the isotropic clearance
+# takes over beyond).
+_QUADRANT_REACH = 16
 # An extra row of this value past the frame: phase B parks a ray there once it has jumped
 # past its end (its cell index alone could no longer tell).
 _PAST_END = -2.0
 _OBSTACLE = -1.0
+# Stored value of _PAST_END (fill value of gathers outside the field).
+_PAST_FILL = int(_PAST_END * _SCALE)
 # Float state holds the flat cell index exactly only below 2**24.
 _MAX_PADDED_CELLS = 1 << 24
 
@@ -54,9 +71,10 @@ class RayCastMap(NamedTuple):
     """Device-side map for :func:`cast_rays` (a pytree: jit- and vmap-friendly).
 
     Attributes:
-        field: (H + 3, W + 2) float32: clearance in cells for free cells, -1 for cells that
-            stop rays, 0 in the one-cell frame outside the map, and one last row of -2 where
-            rays that went past their end are parked.
+        field: (4, H + 3, W + 2) int16, in 1/64 cells, one plane per direction quadrant
+            ``(dx < 0) + 2 (dy < 0)``: clearance for free cells, -1 for cells that stop rays,
+            0 in the one-cell frame outside the map, and one last row of -2 where rays that
+            went past their end are parked.
         origin: (3,) map origin ``(x, y, yaw)``.
         resolution: () metres per cell.
     """
@@ -67,11 +85,11 @@ class RayCastMap(NamedTuple):
 
     @property
     def height(self) -> int:
-        return self.field.shape[0] - 3
+        return self.field.shape[-2] - 3
 
     @property
     def width(self) -> int:
-        return self.field.shape[1] - 2
+        return self.field.shape[-1] - 2
 
 
 def ray_cast_map(grid: OccupancyGrid, unknown: str = "pass") -> RayCastMap:
@@ -92,10 +110,14 @@ def ray_cast_map(grid: OccupancyGrid, unknown: str = "pass") -> RayCastMap:
         )
     stop = grid.occupied | grid.unknown if unknown == "stop" else grid.occupied
     clearance = clearance_field(stop)
-    inner = np.where(stop, _OBSTACLE, np.maximum(clearance - _MARGIN, 0.0))
-    field = np.full((h + 3, w + 2), _FRAME, dtype=np.float32)
-    field[1 : h + 1, 1 : w + 1] = np.minimum(inner, _MAX_CLEARANCE)
-    field[h + 2] = _PAST_END
+    field = np.full((QUADRANTS, h + 3, w + 2), _FRAME, dtype=np.float32)
+    # Both the isotropic and the quadrant clearance are valid bounds: take the larger.
+    for q, quad in enumerate(quadrant_clearance(stop, _QUADRANT_REACH)):
+        inner = np.where(stop, _OBSTACLE, np.maximum(np.maximum(clearance, quad) - _MARGIN, 0.0))
+        field[q, 1 : h + 1, 1 : w + 1] = np.minimum(inner, _MAX_CLEARANCE)
+    field[:, h + 2] = _PAST_END
+    # Rounded down: the stored clearance never exceeds the true one; -1 and -2 stay exact.
+    field = np.floor(field * _SCALE).astype(np.int16)
     return RayCastMap(
         field=jnp.asarray(field),
         origin=jnp.asarray(grid.origin, dtype=jnp.float32),
@@ -162,6 +184,10 @@ def _flat_index(wp: int, rays: _Rays, t: jax.Array, dx: jax.Array, dy: jax.Array
     return (rays.cv + jnp.floor(rays.v + t * dy)) * wp + rays.cu + jnp.floor(rays.u + t * dx)
 
 
+def _decode(stored: jax.Array) -> jax.Array:
+    return stored.astype(jnp.float32) * np.float32(1 / _SCALE)
+
+
 class _Marcher(NamedTuple):
     """The two kinds of step on one field, and the conversions between their states.
 
@@ -172,23 +198,29 @@ class _Marcher(NamedTuple):
     walks cell by cell.
     """
 
-    flat: jax.Array
+    flat: jax.Array  # the field flattened: plane q starts at q * plane
     wp: int
+    plane: int
     past_end: float
     large: bool  # more than 2**22 padded cells: row = k // wp needs an exact correction
 
     # --- phase A -------------------------------------------------------------------------
     def step_a(self, rays: _Rays, t: jax.Array) -> jax.Array:
         dx, dy = rays.direction()
-        k = _flat_index(self.wp, rays, t, dx, dy).astype(jnp.int32)
-        f = self.flat.at[k].get(mode="clip")
+        k = _flat_index(self.wp, rays, t, dx, dy).astype(jnp.int32) + self.quadrant(dx, dy)
+        f = _decode(self.flat.at[k].get(mode="fill", fill_value=0))
         # No check against t_end here (one array less to stream): a ray past its end may
         # jump on through cells that no longer matter; to_cell() parks it past the end.
         return jnp.where(f >= _PARK, t + f, t)
 
     # --- phase B -------------------------------------------------------------------------
+    def quadrant(self, dx: jax.Array, dy: jax.Array) -> jax.Array:
+        """Offset (int32) of the field plane of the rays' direction quadrant."""
+        return jnp.where(dx < 0, self.plane, 0) + jnp.where(dy < 0, 2 * self.plane, 0)
+
     def value(self, k: jax.Array) -> jax.Array:
-        return self.flat.at[k.astype(jnp.int32)].get(mode="clip")
+        """Field value of cell k in plane 0 (enough to tell free / stop / past end)."""
+        return _decode(self.flat.at[k.astype(jnp.int32)].get(mode="fill", fill_value=_PAST_FILL))
 
     def cell(self, rays: _Rays, k: jax.Array):
         """Entry distance of the ray into cell k, its exits along x and y, and 1/dx, 1/dy."""
@@ -209,8 +241,9 @@ class _Marcher(NamedTuple):
         return t, tx_in + jnp.abs(inv_dx), ty_in + jnp.abs(inv_dy), dx, dy
 
     def step_b(self, rays: _Rays, k: jax.Array) -> jax.Array:
-        f = self.value(k)
         t, tx, ty, dx, dy = self.cell(rays, k)
+        k_q = k.astype(jnp.int32) + self.quadrant(dx, dy)
+        f = _decode(self.flat.at[k_q].get(mode="fill", fill_value=_PAST_FILL))
         # Jump from the cell's entry point when the clearance reaches past the cell's exit,
         # otherwise step into the neighbour through the face the ray leaves by.  The jump
         # must clear the exit by more than float32 rounding: then the landing cell lies
@@ -295,20 +328,22 @@ class _Marcher(NamedTuple):
 def _sines(yaw: jax.Array, angles: jax.Array):
     """cos / sin of the pose yaws (P, 1) and the beam angles (1, B), computed once.
 
-    Left alone, XLA fuses the cosines into their per-ray consumers and evaluates four
-    transcendentals per ray; the barrier on one stacked array keeps them per pose / beam.
+    Left alone, XLA fuses the cosines into their per-ray consumers and evaluates them per
+    ray and step; the barrier on one stacked array keeps them per pose / beam.
     """
     p = yaw.shape[0]
     both = jnp.concatenate([yaw, angles])
-    cs = jax.lax.optimization_barrier(jnp.stack([jnp.cos(both), jnp.sin(both)]))
+    sn, cn = sincos(both)
+    cs = jax.lax.optimization_barrier(jnp.stack([cn, sn]))
     return cs[0, :p, None], cs[1, :p, None], cs[0, None, p:], cs[1, None, p:]
 
 
 # Steps (phase A, phase B) per round: on all rays, and on each level of stragglers.
 # (Tuned on the Willow Garage map; B steps are unrolled, A steps are not: XLA duplicates the
-# chain of an unrolled A loop into every gather.)
-_ROUNDS = ((10, 3), (6, 3))
-_SUB_ROUNDS = ((6, 3),)
+# chain of an unrolled A loop into every gather.  With the quadrant clearance two thirds of
+# random rays are done after the first round.)
+_ROUNDS = ((6, 2),)
+_SUB_ROUNDS = ((4, 2),)
 
 
 def cast_rays(
@@ -338,6 +373,8 @@ def cast_rays(
         (..., B) float32 ranges in metres: the distance from the pose to the boundary of the
         first cell that stops the ray (0 when the pose is inside one); NaN for a non-finite
         pose.  A pose outside the map sees whatever its rays meet once they enter it.
+        (Yaws and beam angles are meant in radians of modest size: beyond |1e5| their
+        float32 cosines lose accuracy.)
     """
     rcm = grid if isinstance(grid, RayCastMap) else ray_cast_map(grid, unknown)
     poses = jnp.asarray(poses, dtype=jnp.float32)
@@ -382,14 +419,14 @@ def cast_rays(
     t = jax.lax.cond(jnp.all(inside), lambda: jnp.zeros_like(t_end), entry_distance)
 
     field = rcm.field
-    wp = field.shape[1]
-    marcher = _Marcher(field.reshape(-1), wp, float((field.shape[0] - 1) * wp), field.size > (1 << 22))
+    hp, wp = field.shape[-2:]
+    marcher = _Marcher(field.reshape(-1), wp, hp * wp, float((hp - 1) * wp), hp * wp > (1 << 22))
     # Phase A first for everyone, then alternating rounds with compaction of stragglers.
     first_a, first_b = rounds[0]
     t = jax.lax.fori_loop(0, first_a, lambda _, x: marcher.step_a(rays, x), t, )
     k = marcher.to_cell(rays, t)
     k = jax.lax.fori_loop(0, first_b, lambda _, x: marcher.step_b(rays, x), k, unroll=True)
-    max_rounds = 2 * (field.shape[0] + field.shape[1]) + 64
+    max_rounds = 2 * (hp + wp) + 64
     k = marcher.cascade(rays, k, rounds[1:], sub_rounds, shrink, max_rounds)
     t_hit = marcher.hit_distance(rays, k)
     ranges = jnp.where(t_hit <= t_end, t_hit * rcm.resolution, max_range)

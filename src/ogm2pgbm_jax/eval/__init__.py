@@ -1,5 +1,32 @@
-"""Evaluation: localization metrics (APE, the paper's convergence rules)."""
+"""Evaluation: localization metrics (evo's APE / RPE, the paper's convergence rules), the
+``reproduce`` job (runner, cache, tables, figures) and seed-axis scale-out over devices."""
 
-from .metrics import ape_errors, convergence, localization_metrics, rmse, summary
+from .metrics import (
+    align_poses,
+    ape,
+    ape_errors,
+    associate,
+    convergence,
+    distance_pairs,
+    localization_metrics,
+    rmse,
+    rpe,
+    stats,
+    summary,
+    umeyama_se2,
+)
 
-__all__ = ["ape_errors", "convergence", "localization_metrics", "rmse", "summary"]
+__all__ = [
+    "align_poses",
+    "ape",
+    "ape_errors",
+    "associate",
+    "convergence",
+    "distance_pairs",
+    "localization_metrics",
+    "rmse",
+    "rpe",
+    "stats",
+    "summary",
+    "umeyama_se2",
+]

@@ -143,3 +143,167 @@ def localization_metrics(stamps: Any, estimates: Any, reference: Any, threshold:
             "num_failed": int(conv["failed"].sum()),
         },
     }
+
+
+# --------------------------------------------------------------------------------------
+# Timestamp association, alignment, relative pose error (evo's conventions)
+# --------------------------------------------------------------------------------------
+def associate(stamps_ref: Any, stamps_est: Any, max_diff: float = 0.01,
+              offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Pair stamps by nearest neighbour within ``max_diff`` seconds (evo's association).
+
+    As evo (``associate_trajectories``): every stamp of the *shorter* list is matched with
+    the nearest stamp of the longer one (``offset`` added to the estimate's stamps) and the
+    pair is kept when they are at most ``max_diff`` apart.
+
+    Returns:
+        ``(i_ref, i_est)``: index arrays of equal length into the two lists.
+
+    Raises:
+        ParameterError: ``max_diff`` < 0, or no pair found.
+    """
+    a = np.asarray(stamps_ref, np.float64).reshape(-1)
+    b = np.asarray(stamps_est, np.float64).reshape(-1) + float(offset)
+    if not (max_diff >= 0):
+        raise ParameterError(f"max_diff must be >= 0 s, got {max_diff!r}")
+    if a.size == 0 or b.size == 0:
+        raise ParameterError("cannot associate an empty trajectory")
+    est_longer = b.size > a.size
+    short, long_ = (a, b) if est_longer else (b, a)
+    order = np.argsort(long_, kind="stable")
+    ls = long_[order]
+    pos = np.clip(np.searchsorted(ls, short), 1, ls.size - 1) if ls.size > 1 \
+        else np.zeros(short.size, int)
+    if ls.size > 1:
+        left, right = pos - 1, pos
+        # evo takes argmin of |diff|, i.e. the first index on ties: the smaller original index
+        dl, dr = np.abs(ls[left] - short), np.abs(ls[right] - short)
+        pick = np.where(dr < dl, right, left)
+        tie = dr == dl
+        pick = np.where(tie, np.where(order[right] < order[left], right, left), pick)
+    else:
+        pick = pos
+    idx_long = order[pick]
+    keep = np.abs(long_[idx_long] - short) <= max_diff
+    idx_short = np.nonzero(keep)[0]
+    idx_long = idx_long[keep]
+    if idx_short.size == 0:
+        raise ParameterError(f"no matching stamps within {max_diff:g} s (offset {offset:g} s)")
+    return (idx_short, idx_long) if est_longer else (idx_long, idx_short)
+
+
+def umeyama_se2(source_xy: Any, target_xy: Any, with_scale: bool = False) -> tuple[
+        float, float, float, float]:
+    """Least-squares similarity ``target ~ s R(yaw) source + t`` (Umeyama 1991) in the plane.
+
+    Returns:
+        ``(x, y, yaw, scale)``: the transform that maps the source points onto the target
+        (``scale`` 1 unless ``with_scale``).
+    """
+    p = np.asarray(source_xy, np.float64).reshape(-1, 2)
+    q = np.asarray(target_xy, np.float64).reshape(-1, 2)
+    if p.shape != q.shape or p.shape[0] < 2:
+        raise ParameterError(f"alignment needs two equal sets of >= 2 points, got {p.shape} and "
+                             f"{q.shape}")
+    mp, mq = p.mean(0), q.mean(0)
+    pc, qc = p - mp, q - mq
+    cov = qc.T @ pc / p.shape[0]
+    u, d, vt = np.linalg.svd(cov)
+    s = np.eye(2)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        s[1, 1] = -1
+    r = u @ s @ vt
+    scale = float(np.trace(np.diag(d) @ s) / (pc ** 2).sum(1).mean()) if with_scale else 1.0
+    t = mq - scale * r @ mp
+    return float(t[0]), float(t[1]), float(np.arctan2(r[1, 0], r[0, 0])), scale
+
+
+def align_poses(estimate: Any, reference: Any, with_scale: bool = False) -> np.ndarray:
+    """The estimate's poses (T, 3) moved by :func:`umeyama_se2` of its positions onto the
+    reference's (for odometry-like estimates; localization in a known map uses none)."""
+    est = np.asarray(estimate, np.float64)
+    x, y, yaw, s = umeyama_se2(est[:, :2], np.asarray(reference, np.float64)[:, :2], with_scale)
+    c, si = np.cos(yaw), np.sin(yaw)
+    out = np.empty_like(est)
+    out[:, 0] = s * (c * est[:, 0] - si * est[:, 1]) + x
+    out[:, 1] = s * (si * est[:, 0] + c * est[:, 1]) + y
+    out[:, 2] = _wrap(est[:, 2] + yaw)
+    return out
+
+
+def stats(errors: Any) -> dict[str, float]:
+    """evo's statistics of an error vector: rmse, mean, median, std, min, max, sse."""
+    e = np.asarray(errors, np.float64).reshape(-1)
+    if e.size == 0:
+        raise ParameterError("no errors to summarize")
+    return {"rmse": float(np.sqrt(np.mean(e * e))), "mean": float(e.mean()),
+            "median": float(np.median(e)), "std": float(e.std()), "min": float(e.min()),
+            "max": float(e.max()), "sse": float((e * e).sum())}
+
+
+def ape(stamps_ref: Any, reference: Any, stamps_est: Any, estimate: Any, max_diff: float = 0.01,
+        align: bool = False, with_scale: bool = False) -> dict[str, Any]:
+    """evo_ape on (T, 3) poses with stamps: associate, optionally align, per-pose errors.
+
+    Returns:
+        ``{"trans_m": stats, "rot_deg": stats, "pairs": n, "trans_errors": (n,),
+        "rot_errors_deg": (n,)}``.
+    """
+    i_ref, i_est = associate(stamps_ref, stamps_est, max_diff)
+    ref = np.asarray(reference, np.float64)[i_ref]
+    est = np.asarray(estimate, np.float64)[i_est]
+    if align:
+        est = align_poses(est, ref, with_scale)
+    trans, rot = ape_errors(est, ref)
+    return {"trans_m": stats(trans), "rot_deg": stats(rot), "pairs": int(i_ref.size),
+            "trans_errors": trans, "rot_errors_deg": rot}
+
+
+def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^-1 b`` for (N, 3) poses."""
+    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, _wrap(b[:, 2] - a[:, 2])], -1)
+
+
+def distance_pairs(poses: Any, delta: float) -> np.ndarray:
+    """Consecutive index pairs ``(i, j)`` about ``delta`` metres of path apart (evo's
+    ``filter_pairs_by_path`` without ``all_pairs``): the path is cut every time its length
+    since the last cut reaches ``delta``."""
+    p = np.asarray(poses, np.float64)
+    if not delta > 0:
+        raise ParameterError(f"RPE distance delta must be > 0 m, got {delta!r}")
+    step = np.r_[0.0, np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))]
+    ids, acc = [], 0.0
+    for i, d in enumerate(step):
+        acc += float(d)
+        if acc >= delta:
+            ids.append(i)
+            acc = 0.0
+    return np.asarray(list(zip(ids, ids[1:])), int).reshape(-1, 2)
+
+
+def rpe(reference: Any, estimate: Any, delta: float = 1.0,
+        pairs_from: str = "estimate") -> dict[str, Any]:
+    """Relative pose error per ``delta`` metres travelled (evo_rpe ``--delta D --delta_unit m``).
+
+    For pairs ``(i, j)`` from :func:`distance_pairs` of the estimate (evo's default) or the
+    reference: ``E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j)``; translation ``|t(E)|`` (m), rotation
+    the angle of ``E`` (deg).  Poses must be associated already ((T, 3) each).
+    """
+    ref = np.asarray(reference, np.float64)
+    est = np.asarray(estimate, np.float64)
+    if ref.shape != est.shape or ref.ndim != 2 or ref.shape[1] != 3:
+        raise ParameterError(f"RPE needs two associated (T, 3) trajectories, got {ref.shape} "
+                             f"and {est.shape}")
+    if pairs_from not in ("estimate", "reference"):
+        raise ParameterError(f"pairs_from must be estimate or reference, got {pairs_from!r}")
+    pairs = distance_pairs(est if pairs_from == "estimate" else ref, delta)
+    if pairs.shape[0] == 0:
+        raise ParameterError(f"the trajectory is shorter than two RPE segments of {delta:g} m")
+    i, j = pairs[:, 0], pairs[:, 1]
+    e = _between(_between(ref[i], ref[j]), _between(est[i], est[j]))
+    trans = np.hypot(e[:, 0], e[:, 1])
+    rot = np.degrees(np.abs(e[:, 2]))
+    return {"trans_m": stats(trans), "rot_deg": stats(rot), "pairs": int(pairs.shape[0]),
+            "delta_m": float(delta)}

@@ -1,0 +1,112 @@
+"""``ogm2pgbm-jax reproduce``: the paper's evaluation on a building, in one command."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import ParameterError
+
+
+def _list(value: str | None) -> tuple[str, ...] | None:
+    if value is None:
+        return None
+    return tuple(v.strip() for v in value.split(",") if v.strip())
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .runner import ReproduceConfig, reproduce
+
+    t0 = time.perf_counter()
+    if args.seeds is not None and (args.seeds < 1):
+        raise ParameterError(f"--seeds must be an integer >= 1, got {args.seeds}")
+    if args.coordinator or args.num_processes > 1:
+        from .distributed import initialize
+
+        if not args.coordinator:
+            raise ParameterError("--num-processes > 1 needs --coordinator HOST:PORT")
+        initialize(args.coordinator, args.num_processes, args.process_id)
+    cfg = ReproduceConfig.preset(
+        args.quick, building=str(args.building) if args.building else None, seeds=args.seeds,
+        gbl_starts=args.gbl_starts, duration=args.duration, sequences=_list(args.sequences),
+        methods=_list(args.methods), seed=args.seed)
+    out = Path(args.output)
+    res = reproduce(cfg, out, force=args.force, progress=None if not args.no_progress else False,
+                    figures=not args.no_figures)
+    import jax
+
+    if jax.process_index() != 0:
+        return 0
+    print((out / "table.md").read_text(encoding="utf-8"))
+    tp = res["throughput"]
+    if tp:
+        print("throughput (simulated sensor seconds localized per wall second, summed over "
+              "seeds, JIT included): " + ", ".join(
+                  f"{k} {v['sensor_s_per_wall_s']:.1f}" for k, v in tp.items() if "/" not in k))
+    if res["cache_recomputed"]:
+        print(f"recomputed {len(res['cache_recomputed'])} corrupt cache entr"
+              f"{'y' if len(res['cache_recomputed']) == 1 else 'ies'}")
+    done = sum(len(c["computed_seeds"]) for c in res["cells"])
+    cached = sum(c["num_seeds"] - len(c["computed_seeds"]) for c in res["cells"])
+    print(f"wrote {out}/: {', '.join(res['files'])} ({done} cells computed, {cached} from the "
+          f"cache) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "reproduce",
+        help="the paper's evaluation: building -> maps -> six sequences -> AMCL, GMCL, GBL -> "
+             "tables and figures",
+        description=(
+            "Reproduce the paper's evaluation on a building. Without --building, the built-in "
+            "synthetic office: IFC -> occupancy grid map (storeys merged) -> pose-graph map -> "
+            "the six simulated sequences (worlds 1 empty, 2 reality, 3 disaster; x-1 without, "
+            "x-2 with walking humans) -> pose tracking with AMCL and GMCL (--seeds runs each, "
+            "the paper's settings) and graph-based localization (GBL, --gbl-starts perturbed "
+            "starts), and global localization with AMCL, GMCL and GMCL+GBL. Writes table.md / "
+            "table.csv / table.tex (the paper's Table 1: translational RMSE in cm and "
+            "rotational RMSE in degrees, mean +- std over the seeds, failures; and the "
+            "convergence times of global localization in seconds), results.json (every seed's "
+            "metrics, the configuration, package / git / JAX versions, device), figures "
+            "(boxplot_trans.png, convergence.png, trajectories.png) and prints the table. "
+            "Finished cells are cached in OUTDIR/cache: a run killed halfway resumes where it "
+            "stopped. The seeds are sharded over all JAX devices; --coordinator etc. join a "
+            "multi-host run (one process per host)."
+        ),
+    )
+    p.add_argument("-o", "--output", default="results", metavar="OUTDIR",
+                   help="output folder (default: results)")
+    p.add_argument("--building", type=Path, default=None, metavar="MODEL.ifc|MAP.yaml",
+                   help="an IFC model (storeys merged) or a ROS map YAML (default: the built-in "
+                        "synthetic office)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="runs per particle-filter job and of GMCL+GBL (default 30; --quick 5)")
+    p.add_argument("--gbl-starts", type=int, default=None,
+                   help="perturbed starts of GBL pose tracking (default 5; --quick 2)")
+    p.add_argument("--quick", action="store_true",
+                   help="a quick look: 5 seeds, 30 s sequences, 2 GBL starts")
+    p.add_argument("--duration", type=float, default=None,
+                   help="seconds per simulated sequence (default 120; --quick 30)")
+    p.add_argument("--sequences", default=None, metavar="LIST",
+                   help="comma-separated subset of 1-1,1-2,2-1,2-2,3-1,3-2 (default all)")
+    p.add_argument("--methods", default=None, metavar="LIST",
+                   help="comma-separated subset of amcl,gmcl,gbl,gmcl+gbl (default all)")
+    p.add_argument("--seed", type=int, default=None, help="root random seed (default 0)")
+    p.add_argument("--force", action="store_true",
+                   help="write into OUTDIR even if it holds results of another configuration")
+    p.add_argument("--no-figures", action="store_true", help="tables and results.json only")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (it is off anyway when stderr is not a terminal)")
+    g = p.add_argument_group("multi-host (one process per host; all take the same options)")
+    g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="address of process 0 (jax.distributed)")
+    g.add_argument("--num-processes", type=int, default=1, help="processes in all (default 1)")
+    g.add_argument("--process-id", type=int, default=0, help="this process's rank (default 0)")
+    p.set_defaults(func=_cmd_reproduce)
+
+
+__all__ = ["register"]
+

@@ -1,13 +1,21 @@
 """Graph-based localization: ms per scan of the sliding-window tracker, and one window solve
 against scipy's least_squares on the same residuals.
 
-    python benchmarks/bench_gbl.py [--scans 600] [--window 10] [--points 360]
+    python benchmarks/bench_gbl.py [--scans 600] [--window 10] [--points 360] [--starts 30]
+                                   [--sequence SEQDIR | --no-sequence]
 
 A drive along the coverage walk of the built-in office map (10 cm steps, 2 cm range noise, 5 %
 odometry noise) is tracked on the map's PGBM (built first).  Prints the tracker's time per
 scan and per node after JIT (correlative refinement included), its JIT time and accuracy,
 then one 10-node window problem solved by the JAX LM (after JIT) and by
 ``scipy.optimize.least_squares`` (numpy residuals, 2-point Jacobian), with the ratio.
+
+Then the batched tracker (:func:`~ogm2pgbm_jax.gbl.make_batch_tracker`, what ``run_gbl``
+runs, local map and correlative refinement included) on the same drive: ms per node for one
+start and for ``--starts`` starts; one correlative search against a plain numpy version of it
+(same candidates, same bilinear sampling), with the ratio; and a 120 s simulated sequence of
+the paper's office (``--sequence`` or simulated when ../shared/data is there) tracked by
+``run_gbl`` from one start, wall time with compilation.
 """
 
 from __future__ import annotations
@@ -22,12 +30,18 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from _harness import header  # noqa: E402
+from _harness import header
 
-import ogm2pgbm_jax as og  # noqa: E402
-from ogm2pgbm_jax import se2  # noqa: E402
-from ogm2pgbm_jax.gbl import GBLConfig, levenberg_marquardt, make_tracker, probability_field, scan_points  # noqa: E402
-from ogm2pgbm_jax.align.field import sample  # noqa: E402
+import ogm2pgbm_jax as og
+from ogm2pgbm_jax import se2
+from ogm2pgbm_jax.align.field import sample
+from ogm2pgbm_jax.gbl import (
+    GBLConfig,
+    levenberg_marquardt,
+    make_tracker,
+    probability_field,
+    scan_points,
+)
 
 
 def main() -> None:
@@ -35,6 +49,9 @@ def main() -> None:
     ap.add_argument("--scans", type=int, default=600)
     ap.add_argument("--window", type=int, default=10)
     ap.add_argument("--points", type=int, default=360)
+    ap.add_argument("--starts", type=int, default=30)
+    ap.add_argument("--sequence", default=None, help="sequence directory for the 120 s run")
+    ap.add_argument("--no-sequence", action="store_true", help="skip the 120 s run")
     args = ap.parse_args()
     header("bench_gbl: built-in office map")
     grid = og.builtin_map()
@@ -104,6 +121,115 @@ def main() -> None:
     print(f"window LM {K} nodes x {args.points} points (generic solver, dense Jacobian): jax "
           f"{tj * 1e3:.2f} ms | scipy least_squares {ts * 1e3:.1f} ms | ratio {ts / tj:.1f}x | "
           f"cost {cost(x0):.1f} -> jax {cost(xj):.1f}, scipy {cost(ref.x):.1f}")
+
+    batched(args, field, truth, pts, valid, odom, cfg)
+
+
+def batched(args, field, truth, pts, valid, odom, cfg) -> None:
+    from ogm2pgbm_jax.gbl import make_batch_tracker, node_schedule
+    from ogm2pgbm_jax.gbl.tracker import _build
+
+    sched = node_schedule(np.asarray(odom), cfg)
+    P, V, O = jnp.asarray(pts[sched]), jnp.asarray(valid[sched]), jnp.asarray(np.asarray(odom)[sched])
+    track = make_batch_tracker(field, cfg)
+    for s in (1, args.starts):
+        init = jnp.asarray(np.tile(truth[0] + [0.2, -0.2, 0.1], (s, 1)), jnp.float32)
+        t0 = time.perf_counter()
+        jax.block_until_ready(track(init, P, V, O))
+        first = time.perf_counter() - t0
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            est, _, _ = jax.block_until_ready(track(init, P, V, O))
+            times.append(time.perf_counter() - t0)
+        best = min(times)
+        err = np.hypot(*(np.asarray(est)[0, 10:, :2] - truth[sched][10:, :2]).T)
+        print(f"batched   {s} start(s), {len(sched)} nodes, window {cfg.window}, {cfg.points} points, "
+              f"local map {cfg.local_map}: {best / len(sched) / s * 1e3:.2f} ms/node/start "
+              f"({best / len(sched) * 1e3:.2f} ms/node for all) (JIT {first - best:.1f} s) | "
+              f"RMSE {np.sqrt(np.mean(err ** 2)) * 100:.2f} cm")
+
+    # One correlative search (the real-time matcher's coarse level: every candidate, all
+    # points, max-filtered map) in JAX and in numpy.
+    parts = _build(field, cfg, "probability")
+    import cv2
+
+    from ogm2pgbm_jax.gbl.tracker import _offsets
+
+    cands = np.asarray(_offsets(cfg.csm_xy, cfg.csm_xy_step, cfg.csm_yaw_deg, cfg.csm_yaw_step_deg))
+    k = 2 * int(round(cfg.csm_xy_step / float(field.resolution))) + 1
+    maxed = cv2.dilate(np.asarray(field.values), np.ones((k, k), np.uint8))
+    csm_field = field._replace(values=jnp.asarray(maxed))
+    pred = jnp.asarray(truth[100] + [0.05, -0.03, 0.02], jnp.float32)
+    p0, v0 = jnp.asarray(pts[100]), jnp.asarray(valid[100])
+
+    def jax_scores(pred, p, v):
+        poses = se2.compose(pred[None], jnp.asarray(cands))
+        return jax.vmap(lambda q: parts.score(csm_field, q, p, v))(poses)
+
+    js = jax.jit(jax_scores)
+    jax.block_until_ready(js(pred, p0, v0))
+    t0 = time.perf_counter()
+    for _ in range(20):
+        sj = jax.block_until_ready(js(pred, p0, v0))
+    tj = (time.perf_counter() - t0) / 20
+    vals = maxed.astype(np.float64)
+    ox, oy, res = float(field.origin[0]), float(field.origin[1]), float(field.resolution)
+    h, w = vals.shape
+
+    def np_scores():
+        poses = se2.compose(np.asarray(pred, np.float64)[None], cands.astype(np.float64))
+        p, v = np.asarray(p0, np.float64), np.asarray(v0)
+        c, s_ = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
+        x = poses[:, 0:1] + c * p[:, 0] - s_ * p[:, 1]
+        y = poses[:, 1:2] + s_ * p[:, 0] + c * p[:, 1]
+        u = np.clip((x - ox) / res - 0.5, -2, w + 1)
+        q = np.clip((y - oy) / res - 0.5, -2, h + 1)
+        i0, j0 = np.floor(u).astype(int), np.floor(q).astype(int)
+        fx, fy = u - i0, q - j0
+
+        def at(j, i):
+            inside = (i >= 0) & (i < w) & (j >= 0) & (j < h)
+            return np.where(inside, vals[np.clip(j, 0, h - 1), np.clip(i, 0, w - 1)], float(field.outside))
+
+        val = ((1 - fy) * ((1 - fx) * at(j0, i0) + fx * at(j0, i0 + 1))
+               + fy * ((1 - fx) * at(j0 + 1, i0) + fx * at(j0 + 1, i0 + 1)))
+        return np.sum(np.where(v, val, 0), 1) / max(v.sum(), 1)
+
+    t0 = time.perf_counter()
+    for _ in range(5):
+        sn = np_scores()
+    tn = (time.perf_counter() - t0) / 5
+    print(f"correlative search {len(cands)} candidates x {args.points} points: jax {tj * 1e3:.2f} ms | "
+          f"numpy {tn * 1e3:.1f} ms | ratio {tn / tj:.1f}x | max |diff| "
+          f"{np.abs(np.asarray(sj) - sn).max():.1e}")
+
+    if args.no_sequence:
+        return
+    seq = None
+    if args.sequence:
+        from ogm2pgbm_jax.sim import load_sequence
+
+        seq = load_sequence(args.sequence)
+    else:
+        office = Path(__file__).resolve().parents[2] / "shared" / "data" / "maps" / "ogm2pgbm_office" / "OGM_empty.yaml"
+        if not office.exists():
+            print("120 s sequence: skipped (no ../shared/data; give --sequence SEQDIR)")
+            return
+        from ogm2pgbm_jax.sim import SimConfig, simulate
+
+        seq = simulate(og.load_map(office), SimConfig(world="empty", duration=120.0, seed=0)).sequence
+    from ogm2pgbm_jax.gbl import run_gbl
+
+    meta = seq.metadata.get("map") if hasattr(seq, "metadata") else None
+    office_map = Path(__file__).resolve().parents[2] / "shared" / "data" / "maps" / "ogm2pgbm_office" / "OGM_empty.yaml"
+    grid = og.load_map(office_map if office_map.exists() else meta)
+    pgbm = og.ogm_to_pgbm(grid)
+    res = run_gbl(jax.random.key(0), pgbm, seq, num_starts=1)
+    s = res.metrics()["summary"]
+    print(f"run_gbl   {seq.name}: {seq.duration:.0f} s, {len(res.stamps)} scans, "
+          f"{int(res.info.node.sum())} nodes, 1 start: {res.wall_s:.1f} s wall (compilation "
+          f"included) | RMSE {s['trans_rmse_m']['median'] * 100:.2f} cm")
 
 
 if __name__ == "__main__":

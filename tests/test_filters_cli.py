@@ -66,3 +66,72 @@ def test_localize_help(capsys):
     assert e.value.code == 0
     text = capsys.readouterr().out
     assert "--method" in text and "metrics.json" in text and "--global" in text
+
+
+# --- the graph-based localizer -----------------------------------------------------------
+
+GBL_SETS = ["--gbl-set", "window=5", "--gbl-set", "points=120"]
+
+
+@pytest.fixture(scope="module")
+def pgbm_file(tmp_path_factory):
+    """The built-in map's PGBM, built with the default lidar (the Hokuyo, not LIDAR)."""
+    d = tmp_path_factory.mktemp("pgbm")
+    return og.save_pgbm(og.ogm_to_pgbm(og.builtin_map()), d / "office.pgbm")
+
+
+def test_localize_gbl_writes_trajectories_and_metrics(seq_dir, pgbm_file, tmp_path, capsys):
+    out = tmp_path / "gbl"
+    args = ["localize", str(seq_dir), "--method", "gbl", "--pgbm", str(pgbm_file), "--starts",
+            "3", "-o", str(out), *GBL_SETS]
+    # The sequence's 181-beam lidar is not the PGBM's: an error, or a conversion when asked.
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "num_beams is 181 but the PGBM was built with 1081" in err
+    assert main(args + ["--convert-lidar"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert (m["method"], m["num_seeds"], m["global_localization"]) == ("gbl", 3, False)
+    assert m["settings"]["gbl_config"]["window"] == 5
+    assert m["settings"]["perturbation"] == [0.3, 10.0]
+    assert m["summary"]["num_failed"] == 0 and m["summary"]["trans_rmse_m"]["median"] < 0.05
+    t, poses = read_tum(out / "trajectory_seed02.tum")
+    gt_t, gt = read_tum(seq_dir / "groundtruth.tum")
+    np.testing.assert_allclose(t, gt_t)
+    assert np.median(np.linalg.norm(poses[:, :2] - gt[:, :2], axis=1)) < 0.05
+    assert "RMSE" in capsys.readouterr().out
+
+
+def test_localize_gbl_bad_inputs_are_one_line_errors(seq_dir, pgbm_file, tmp_path, capsys):
+    import zipfile
+
+    def fails(args, *needles):
+        assert main(["localize", str(seq_dir), "-o", str(tmp_path / "o"), *args]) == 1
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0, err
+        for n in needles:
+            assert n in err, err
+
+    fails(["--method", "gbl"], "needs the pose-graph map: --pgbm MAP.pgbm")
+    fails(["--method", "gbl", "--pgbm", str(pgbm_file), "--gbl-set", "window=0"],
+          "window must be an integer >= 1 node, got 0")
+    fails(["--method", "gbl", "--pgbm", str(pgbm_file), "--gbl-set", "windw=5"],
+          "unknown GBL parameter 'windw'; did you mean 'window'")
+    # A PGBM file of a future version.
+    future = tmp_path / "future.pgbm"
+    with zipfile.ZipFile(pgbm_file) as src, zipfile.ZipFile(future, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "header.json":
+                header = json.loads(data)
+                header["version"] = 99
+                data = json.dumps(header).encode()
+            dst.writestr(item, data)
+    fails(["--method", "gbl", "--pgbm", str(future)], "version 99 is not supported")
+    # A map whose frame is not the PGBM's.
+    grid = og.builtin_map()
+    moved = og.OccupancyGrid(grid.data, grid.resolution,
+                             (grid.origin[0] + 1.0, grid.origin[1], 0.0))
+    og.save_map(moved, tmp_path / "moved.yaml")
+    fails(["--method", "gbl", "--pgbm", str(pgbm_file), "--map", str(tmp_path / "moved.yaml"),
+           "--convert-lidar"], "differs from the PGBM's map frame")
+    fails(["--method", "gbl", "--pgbm", str(pgbm_file), "--starts", "0"], "--starts")

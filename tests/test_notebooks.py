@@ -63,4 +63,5 @@ def test_notebook_runs_top_to_bottom(path):
 
 
 def test_there_are_notebooks():
-    assert {p.stem for p in NOTEBOOKS} >= {"01_ifc_to_pgbm", "03_differentiable_alignment"}
+    assert {p.stem for p in NOTEBOOKS} >= {"01_ifc_to_pgbm", "02_localization",
+                                         "03_differentiable_alignment"}

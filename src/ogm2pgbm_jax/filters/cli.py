@@ -1,9 +1,14 @@
-"""The ``localize`` subcommand: a sequence directory -> AMCL / GMCL over many seeds -> files.
+"""The ``localize`` subcommand: a sequence directory -> AMCL / GMCL / GBL over many runs -> files.
 
 ``ogm2pgbm-jax localize SEQDIR --method amcl|gmcl [--map MAP.yaml] [--seeds 30] [--global]
 [--config YAML] [--set NAME=VALUE ...] -o OUTDIR`` writes ``trajectory_seedNN.tum`` per seed
 (stamps relative to the sequence start, as the sequence's ``groundtruth.tum``) and, when the
 sequence has ground truth, ``metrics.json`` (:func:`run_localization`).
+
+``--method gbl --pgbm MAP.pgbm [--starts 30]`` tracks with the graph-based localizer from
+perturbed starts (:func:`ogm2pgbm_jax.gbl.run_gbl`); ``--method gmcl+gbl --pgbm MAP.pgbm``
+localizes globally with GMCL and hands off to it (:func:`ogm2pgbm_jax.gbl.run_gmcl_gbl`).
+Same files; one trajectory per start / seed.
 """
 
 from __future__ import annotations
@@ -40,9 +45,17 @@ def run_localization(
     seq_dir: Path, out_dir: Path, method: str = "amcl", map_path: Path | None = None,
     num_seeds: int = 30, global_localization: bool = False, config: Path | None = None,
     overrides: dict[str, Any] | None = None, seed: int = 0,
-    initial_pose: tuple[float, float, float] | None = None,
+    initial_pose: tuple[float, float, float] | None = None, pgbm_path: Path | None = None,
+    num_starts: int = 30, perturbation: tuple[float, float] = (0.3, 10.0),
+    gbl_config: Path | None = None, gbl_overrides: dict[str, Any] | None = None,
+    convert_lidar: bool = False, build_pgbm: bool = False,
 ) -> dict[str, Any]:
-    """Run a filter over a sequence directory and write trajectories and metrics.
+    """Run a filter (or the graph-based localizer) over a sequence directory and write
+    trajectories and metrics.
+
+    ``method`` ``gbl`` / ``gmcl+gbl`` need ``pgbm_path`` (or ``build_pgbm``: build it from the
+    map first); ``perturbation`` is (metres, degrees); ``gbl_config`` / ``gbl_overrides`` are
+    :class:`~ogm2pgbm_jax.gbl.GBLConfig` fields.
 
     Returns:
         The ``metrics.json`` content (or, without ground truth, the run's settings).
@@ -56,11 +69,16 @@ def run_localization(
     from .pf import amcl, gmcl
     from .runner import run_filter
 
-    if method not in ("amcl", "gmcl"):
-        raise ParameterError(f"--method must be amcl or gmcl, got {method!r}")
+    if method not in METHODS:
+        raise ParameterError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
     if isinstance(num_seeds, bool) or int(num_seeds) < 1:
         raise ParameterError(f"--seeds must be at least 1, got {num_seeds!r}")
     seq_dir = Path(seq_dir)
+    if method in ("gbl", "gmcl+gbl"):
+        return _run_gbl_localization(
+            seq_dir, Path(out_dir), method, map_path, pgbm_path, num_seeds, num_starts,
+            perturbation, config, overrides, gbl_config, gbl_overrides, seed, initial_pose,
+            convert_lidar, build_pgbm)
     seq = load_sequence_dir(seq_dir)
     if map_path is None:
         map_path = seq_dir / "map.yaml"
@@ -98,6 +116,110 @@ def run_localization(
     return out
 
 
+METHODS = ("amcl", "gmcl", "gbl", "gmcl+gbl")
+
+
+def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_seeds, num_starts,
+                          perturbation, config, overrides, gbl_config, gbl_overrides, seed,
+                          initial_pose, convert_lidar, build_pgbm) -> dict[str, Any]:
+    import dataclasses
+
+    import jax
+
+    from .. import __version__
+    from .._fileio import write_text_atomic
+    from ..gbl import run_gbl, run_gmcl_gbl
+    from ..gbl.tracker import load_config
+    from ..maps.io import load_map
+    from ..pgbm.io import load_pgbm
+    from ..sim.sequence import format_tum, load_sequence_dir
+    from .pf import gmcl
+
+    if isinstance(num_starts, bool) or int(num_starts) < 1:
+        raise ParameterError(f"--starts must be at least 1, got {num_starts!r}")
+    cfg = load_config(gbl_config, **(gbl_overrides or {}))
+    seq = load_sequence_dir(seq_dir)
+    if map_path is None and (seq_dir / "map.yaml").exists():
+        map_path = seq_dir / "map.yaml"
+    grid = load_map(map_path) if map_path is not None else None
+    if method == "gmcl+gbl" and grid is None:
+        raise ParameterError(f"{seq_dir}: no map.yaml in the sequence; --method gmcl+gbl needs "
+                             "--map MAP.yaml for GMCL")
+    if pgbm_path is not None:
+        pgbm = load_pgbm(pgbm_path)
+        pgbm_source = str(pgbm_path)
+    elif build_pgbm:
+        if grid is None:
+            raise ParameterError(f"{seq_dir}: --build-pgbm needs a map (SEQDIR/map.yaml or "
+                                 "--map MAP.yaml)")
+        from ..pgbm.builder import ogm_to_pgbm
+
+        _progress(f"no --pgbm given: building the pose-graph map of {map_path} with the "
+                  f"sequence's lidar ({seq.lidar.name}); save it with `ogm2pgbm-jax ogm2pgbm` "
+                  "to skip this next time")
+        pgbm = ogm_to_pgbm(grid, lidar=seq.lidar, where=str(map_path), progress=_progress)
+        pgbm_source = f"built from {map_path}"
+    else:
+        raise ParameterError(f"--method {method} needs the pose-graph map: --pgbm MAP.pgbm "
+                             "(build one with `ogm2pgbm-jax ogm2pgbm MAP.yaml`), or "
+                             "--build-pgbm to build it from the map now")
+    from ..gbl import check_lidar, check_map_frame
+
+    check_lidar(pgbm, seq.lidar, f"{seq_dir}", convert=convert_lidar)
+    if grid is not None:
+        check_map_frame(pgbm, grid, str(map_path))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    key = jax.random.key(seed)
+    t0 = time.perf_counter()
+    if method == "gbl":
+        try:
+            dxy, ddeg = (float(v) for v in perturbation)
+        except (TypeError, ValueError):
+            raise ParameterError(f"--perturbation expects METRES DEGREES, got "
+                                 f"{perturbation!r}") from None
+        _progress(f"gbl: {seq!r} on {pgbm_source} ({len(pgbm.submaps)} submaps), "
+                  f"{num_starts} starts perturbed by {dxy:g} m / {ddeg:g} deg")
+        res = run_gbl(key, pgbm, seq, num_starts=int(num_starts),
+                      perturbation=(dxy, float(np.radians(ddeg))), config=cfg, grid=grid,
+                      initial_pose=initial_pose, convert_lidar=convert_lidar)
+        runs = int(num_starts)
+        extra: dict[str, Any] = {"num_starts": runs, "perturbation": [dxy, ddeg]}
+    else:
+        filt = gmcl(config, **(overrides or {}))
+        _progress(f"gmcl+gbl: {seq!r} in {map_path} and {pgbm_source}, {num_seeds} seeds, "
+                  "global localization")
+        res = run_gmcl_gbl(key, pgbm, grid, seq, num_seeds=int(num_seeds), gmcl=filt,
+                           config=cfg, convert_lidar=convert_lidar)
+        runs = int(num_seeds)
+        extra = {"gmcl_config": _plain(filt.config.to_dict()),
+                 "handoff_index": res.info.handoff_index.tolist(),
+                 "handoff_time_s": [None if h < 0 else float(res.stamps[h])
+                                    for h in res.info.handoff_index]}
+    _progress(f"ran in {res.wall_s:.1f} s (compilation included)")
+    files = []
+    for i in range(res.num_seeds):
+        name = f"trajectory_seed{i:02d}.tum"
+        write_text_atomic(out_dir / name, format_tum(res.stamps, res.poses[i].astype(np.float64)))
+        files.append(name)
+    settings = {
+        "map": str(map_path) if map_path else None, "pgbm": pgbm_source,
+        "sequence_dir": str(seq_dir), "seed": seed,
+        "gbl_config_file": str(gbl_config) if gbl_config else None,
+        "gbl_config": _plain({k: list(v) if isinstance(v, tuple) else v
+                              for k, v in dataclasses.asdict(cfg).items()}),
+        **extra, "relocalizations": int(res.info.relocalized.sum()),
+        "wall_s": time.perf_counter() - t0, "device": str(jax.devices()[0]),
+        "jax": jax.__version__, "version": __version__, "trajectories": files,
+    }
+    if seq.has_groundtruth:
+        out = {**res.metrics(), "settings": settings}
+    else:
+        out = {"method": method, "sequence": seq.name, "num_seeds": runs,
+               "global_localization": res.global_localization, "settings": settings}
+    write_text_atomic(out_dir / "metrics.json", json.dumps(out, indent=2) + "\n")
+    return out
+
+
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
 
@@ -106,11 +228,13 @@ def _cmd_localize(args: argparse.Namespace) -> int:
     out = run_localization(
         Path(args.sequence), Path(args.output), args.method, args.map, args.seeds,
         args.global_localization, args.config, _parse_sets(args.set), args.seed,
-        tuple(args.initial_pose) if args.initial_pose else None,
+        tuple(args.initial_pose) if args.initial_pose else None, args.pgbm, args.starts,
+        tuple(args.perturbation), args.gbl_config, _parse_sets(args.gbl_set),
+        args.convert_lidar, args.build_pgbm,
     )
     if "summary" in out:
         s = out["summary"]
-        fmt = lambda v, scale=1.0, d=2: "-" if v is None else f"{v * scale:.{d}f}"  # noqa: E731
+        fmt = lambda v, scale=1.0, d=2: "-" if v is None else f"{v * scale:.{d}f}"
         print(f"{out['method']} on {out['sequence']}: {out['num_seeds']} seeds, "
               f"RMSE {fmt(s['trans_rmse_m']['median'], 100)} cm / "
               f"{fmt(s['rot_rmse_deg']['median'])} deg (median), convergence "
@@ -124,7 +248,7 @@ def _cmd_localize(args: argparse.Namespace) -> int:
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "localize",
-        help="run AMCL or GMCL over a sequence for many seeds (one jitted call)",
+        help="run AMCL, GMCL or the graph-based localizer over a sequence, many runs in one call",
         description=(
             "Localize a robot along a recorded or simulated sequence (a directory written by "
             "the simulator: scans.npz, odometry.tum, groundtruth.tum, meta.yaml) in an "
@@ -134,15 +258,41 @@ def register(subparsers: Any) -> None:
             "part, the convergence time (first estimate within 0.5 m of the ground truth) "
             "and failure (not converged within the first 95 % of the sequence), and their "
             "mean / median / std. Parameters: a nav2 (amcl: ros__parameters: ...), ROS 1 "
-            "amcl or GMCL parameter file (--config; see configs/) and --set NAME=VALUE."
+            "amcl or GMCL parameter file (--config; see configs/) and --set NAME=VALUE. "
+            "--method gbl tracks with the sliding-window graph-based localizer on a pose-graph "
+            "map (--pgbm, from `ogm2pgbm-jax ogm2pgbm`) from --starts starts perturbed by "
+            "--perturbation metres / degrees around the first ground-truth pose (start 0 "
+            "unperturbed); --method gmcl+gbl localizes globally with GMCL (--config, --set) and "
+            "hands each seed off to the GBL once GMCL's x, y and yaw variances are all below "
+            "0.05. GBL parameters: --gbl-config (configs/gbl.yaml) and --gbl-set NAME=VALUE."
         ),
     )
     p.add_argument("sequence", metavar="SEQDIR", help="sequence directory")
-    p.add_argument("--method", choices=("amcl", "gmcl"), default="amcl",
-                   help="particle filter (default amcl)")
+    p.add_argument("--method", choices=METHODS, default="amcl",
+                   help="particle filter, graph-based localizer (gbl) or GMCL handing off to "
+                        "it (gmcl+gbl) (default amcl)")
+    p.add_argument("--pgbm", type=Path, default=None, metavar="MAP.pgbm",
+                   help="pose-graph map for gbl / gmcl+gbl")
+    p.add_argument("--build-pgbm", action="store_true",
+                   help="gbl / gmcl+gbl without --pgbm: build the pose-graph map from the map "
+                        "first (slow; says so)")
+    p.add_argument("--starts", type=int, default=30,
+                   help="gbl: perturbed starts run together (default 30)")
+    p.add_argument("--perturbation", type=float, nargs=2, default=(0.3, 10.0),
+                   metavar=("METRES", "DEGREES"),
+                   help="gbl: start offsets, distance in metres and turn in degrees "
+                        "(default 0.3 10)")
+    p.add_argument("--gbl-config", type=Path, default=None, metavar="YAML",
+                   help="graph-based localizer parameters (GBLConfig names, configs/gbl.yaml)")
+    p.add_argument("--gbl-set", action="append", metavar="NAME=VALUE",
+                   help="override one GBL parameter (repeatable), e.g. --gbl-set window=10")
+    p.add_argument("--convert-lidar", action="store_true",
+                   help="gbl: accept a pose-graph map built with another lidar spec (returns "
+                        "beyond the map's range are dropped)")
     p.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
                    help="map to localize in (default: SEQDIR/map.yaml, the BIM map)")
-    p.add_argument("--seeds", type=int, default=30, help="runs with different seeds (default 30)")
+    p.add_argument("--seeds", type=int, default=30,
+                   help="runs with different seeds (default 30; gmcl+gbl too)")
     p.add_argument("--seed", type=int, default=0, help="root random seed (default 0)")
     p.add_argument("--global", dest="global_localization", action="store_true",
                    help="global localization: start without a pose (default: pose tracking "

@@ -1,16 +1,51 @@
-"""Graph-based localization: sliding-window Levenberg-Marquardt scan matching on the PGBM."""
+"""Graph-based localization: sliding-window Levenberg-Marquardt scan matching on the PGBM.
+
+* :func:`run_gbl` (pose tracking from perturbed starts) and :func:`run_gmcl_gbl` (GMCL's
+  global localization handed off to the GBL) run a whole sequence for many starts / seeds in
+  one jitted call and return a :class:`~ogm2pgbm_jax.filters.RunResult` (:mod:`.run`);
+* :func:`make_tracker` / :func:`make_batch_tracker`: the sliding-window tracker itself
+  (:mod:`.tracker`); :func:`levenberg_marquardt`: the batched robust LM solver (:mod:`.lm`).
+"""
 
 from .lm import LMInfo, levenberg_marquardt, robust_cost, robust_weight
-from .tracker import GBLConfig, TrackInfo, make_tracker, probability_field, scan_points
+from .run import (
+    GBLRunInfo,
+    check_lidar,
+    check_map_frame,
+    default_gmcl,
+    perturbed_starts,
+    run_gbl,
+    run_gmcl_gbl,
+)
+from .tracker import (
+    BatchInfo,
+    GBLConfig,
+    TrackInfo,
+    make_batch_tracker,
+    make_tracker,
+    node_schedule,
+    probability_field,
+    scan_points,
+)
 
 __all__ = [
+    "BatchInfo",
     "GBLConfig",
+    "GBLRunInfo",
     "LMInfo",
     "TrackInfo",
+    "check_lidar",
+    "check_map_frame",
+    "default_gmcl",
     "levenberg_marquardt",
+    "make_batch_tracker",
     "make_tracker",
+    "node_schedule",
+    "perturbed_starts",
     "probability_field",
     "robust_cost",
     "robust_weight",
+    "run_gbl",
+    "run_gmcl_gbl",
     "scan_points",
 ]

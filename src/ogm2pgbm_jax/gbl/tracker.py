@@ -20,6 +20,16 @@ typical score (an exponential average over good nodes), the tracker is lost: a *
 search** scores poses on a grid over the whole free space (coarse, on a strongly max-filtered
 map), refines the best ones with the correlative matcher, and restarts the window there.
 
+**Local map** (``local_map``, batched tracker): the window's older scans, at their current
+estimates, are rolled along as a small probability grid around the newest node (a Gaussian
+bump per hit); the newest node's points (in the correlative search and in LM) score on
+whichever of the prior map and the local map explains them better, so furniture and clutter
+that the BIM lacks help instead of hurt.
+
+:func:`make_batch_tracker` runs many starts at once over the node scans only (the motion
+filter reads the odometry, so the schedule is shared; :func:`node_schedule`) and keeps the
+global search out of ``vmap`` (see there); :func:`ogm2pgbm_jax.gbl.run_gbl` drives it.
+
 Everything is fixed-shape (the window is a ring of ``window`` slots with a validity mask), so
 one compiled function tracks any sequence of the same shape, and ``vmap`` runs many starts
 or sequences together (under ``vmap`` both sides of every ``lax.cond`` run, so batched
@@ -59,11 +69,27 @@ class GBLConfig:
     odom_sigma_yaw: tuple[float, float] = (0.01, 0.10)   # a + b * |turn| (rad)
     prior_sigma: tuple[float, float, float] = (0.05, 0.05, 0.02)
     lm_iterations: int = 8
+    lm_tol: float = 1e-6              # LM stops when the relative cost change is below this
+    init_sigma: tuple[float, float, float] = (0.3, 0.3, 0.2)   # prior on the first node
+    init_search_xy: float = 0.45      # batched tracker: wider correlative search at the start
+    init_search_yaw_deg: float = 15.0 # (0 switches it off)
+    covariance: bool = True           # batched tracker: Laplace covariance of the newest node
+    # Local map (batched tracker, probability mode): the window's older scans, rolled along
+    # as a small probability grid around the newest node, also explain its points (and its
+    # correlative search), so furniture the BIM lacks helps instead of hurting.  Off by
+    # default: it can also let the window slide and trip a false relocalization (see
+    # configs/gbl_clutter.yaml, which turns it on for cluttered buildings).
+    local_map: bool = False
+    local_map_cells: int = 256        # grid side (cells of the PGBM's resolution)
+    local_map_blur: float = 1.0       # Gaussian bump per hit (cells)
+    local_map_p: float = 0.9          # probability of a hit cell
     csm: bool = True
     csm_xy: float = 0.15              # half-width of the correlative search window
     csm_xy_step: float = 0.05
     csm_yaw_deg: float = 4.0
     csm_yaw_step_deg: float = 1.0
+    csm_points: int = 120             # points scoring the coarse candidates (0: all)
+    csm_refine: bool = True           # then the half-step neighbourhood with all points
     # failure detection and relocalization
     relocalize: bool = True
     fail_ratio: float = 0.7           # a node fails when its score < fail_ratio * typical score
@@ -160,6 +186,14 @@ def _scan_residual(field: Field, mode: str, poses, pts, valid, cfg: GBLConfig):
     return jnp.where(valid, r, 0.0)
 
 
+def _local_residual(field: Field, local: Field, pose, pts, valid, cfg: GBLConfig):
+    """The newest node's scan residual on the prior map *or* the local map of the window's
+    older scans, whichever explains a point better."""
+    xy = _move(pose[None], pts[None])[0]
+    v = jnp.maximum(sample(field, xy), sample(local, xy))
+    return jnp.where(valid, (1.0 - v) / cfg.sigma_p, 0.0)
+
+
 def _odom_residual(a, b, meas, cfg: GBLConfig):
     ca, sa = jnp.cos(a[:, 2]), jnp.sin(a[:, 2])
     dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
@@ -172,37 +206,95 @@ def _odom_residual(a, b, meas, cfg: GBLConfig):
     return jnp.concatenate([r_xy, r_yaw[:, None]], -1)
 
 
-def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
-    """A jitted ``track(init_pose (3,), points (T, P, 2), valid (T, P), odom (T, 3)) ->
-    (poses (T, 3), TrackInfo)``; vmap it over starts or sequences."""
+class _Parts(NamedTuple):
+    """The tracker's building blocks (closures over the map), shared by both trackers."""
+
+    score: Any
+    correlative: Any
+    wide_correlative: Any
+    global_search: Any
+    solve: Any
+    K: int
+    local_map: Any
+
+
+def _offsets(xy_half, xy_step, yaw_half_deg, yaw_step_deg):
+    n_xy = int(round(xy_half / xy_step))
+    xy = np.arange(-n_xy, n_xy + 1) * xy_step
+    n_yaw = int(round(yaw_half_deg / yaw_step_deg))
+    yaw = np.radians(np.arange(-n_yaw, n_yaw + 1) * yaw_step_deg)
+    gx, gy, gyaw = np.meshgrid(xy, xy, yaw, indexing="ij")
+    return jnp.asarray(np.c_[gx.ravel(), gy.ravel(), gyaw.ravel()], jnp.float32)
+
+
+def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
     if mode not in ("probability", "distance"):
         raise ParameterError(f"mode must be 'probability' or 'distance', got {mode!r}")
     K = cfg.window
-    prior_sigma = jnp.asarray(cfg.prior_sigma, jnp.float32)
+    prior_sigma_default = jnp.asarray(cfg.prior_sigma, jnp.float32)
     # The correlative matcher scores candidates on a max-filtered field (a wider basin).
     k = 2 * int(round(cfg.csm_xy_step / float(field.resolution))) + 1
     vals = np.asarray(field.values)
     maxed = cv2.dilate(vals, np.ones((k, k), np.uint8)) if mode == "probability" else \
         cv2.erode(vals, np.ones((k, k), np.uint8))
     csm_field = field._replace(values=jnp.asarray(maxed))
-    n_xy = int(round(cfg.csm_xy / cfg.csm_xy_step))
-    xy = np.arange(-n_xy, n_xy + 1) * cfg.csm_xy_step
-    n_yaw = int(round(cfg.csm_yaw_deg / cfg.csm_yaw_step_deg))
-    yaw = np.radians(np.arange(-n_yaw, n_yaw + 1) * cfg.csm_yaw_step_deg)
-    gx, gy, gyaw = np.meshgrid(xy, xy, yaw, indexing="ij")
-    candidates = jnp.asarray(np.c_[gx.ravel(), gy.ravel(), gyaw.ravel()], jnp.float32)
+    candidates = _offsets(cfg.csm_xy, cfg.csm_xy_step, cfg.csm_yaw_deg, cfg.csm_yaw_step_deg)
+    if cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0:
+        wide = _offsets(cfg.init_search_xy, cfg.csm_xy_step, cfg.init_search_yaw_deg,
+                        cfg.csm_yaw_step_deg)
+    else:
+        wide = candidates
 
     def score(f, pose, pts, valid):
         v = sample(f, _move(pose, pts))
         s = v if mode == "probability" else jnp.exp(-0.5 * (v / cfg.sigma_d) ** 2)
         return jnp.sum(jnp.where(valid, s, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
 
-    def correlative(pred, pts, valid):
-        poses = se2.compose(pred[None], candidates)
-        scores = jax.vmap(lambda p: score(csm_field, p, pts, valid))(poses)
+    def local_score(f, local, pose, pts, valid):
+        xy = _move(pose, pts)
+        v = jnp.maximum(sample(f, xy), sample(local, xy))
+        return jnp.sum(jnp.where(valid, v, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+
+    def _search(cands, pred, pts, valid, local=None):
+        poses = se2.compose(pred[None], cands)
+        if local is None:
+            scores = jax.vmap(lambda p: score(csm_field, p, pts, valid))(poses)
+        else:
+            scores = jax.vmap(lambda p: local_score(csm_field, local, p, pts, valid))(poses)
         # Prefer the prediction among equal scores (the search is only a refinement).
-        penalty = 1e-3 * jnp.hypot(candidates[:, 0], candidates[:, 1]) + 1e-3 * jnp.abs(candidates[:, 2])
+        penalty = 1e-3 * jnp.hypot(cands[:, 0], cands[:, 1]) + 1e-3 * jnp.abs(cands[:, 2])
         return poses[jnp.argmax(scores - penalty)]
+
+    # Two levels: every candidate scored with a subset of the points on the max-filtered
+    # field, then the half-step neighbourhood of the best with all points on the map itself.
+    half = _offsets(cfg.csm_xy_step / 2, cfg.csm_xy_step / 2, cfg.csm_yaw_step_deg / 2,
+                    cfg.csm_yaw_step_deg / 2)
+
+    def _subset(pts, valid, n):
+        b = pts.shape[0]
+        if n <= 0 or n >= b:
+            return pts, valid
+        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, n).round().astype(int)))
+        return pts[sub], valid[sub]
+
+    def correlative(pred, pts, valid, local=None):
+        ps, vs = _subset(pts, valid, cfg.csm_points)
+        coarse = _search(candidates, pred, ps, vs, local)
+        if not cfg.csm_refine:
+            return coarse
+        poses = se2.compose(coarse[None], half)
+        if local is None:
+            sc = lambda p: score(field, p, pts, valid)
+        else:
+            sc = lambda p: local_score(field, local, p, pts, valid)
+        scores = jax.vmap(sc)(poses)
+        return jnp.where(jnp.max(scores) > sc(coarse), poses[jnp.argmax(scores)], coarse)
+
+    def wide_correlative(pred, pts, valid):
+        # A start's uncertainty: many candidates, so a subset of the points.
+        b = pts.shape[0]
+        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(cfg.reloc_points, b)).round().astype(int)))
+        return _search(wide, pred, pts[sub], valid[sub])
 
     # Global search: poses on a grid over the free space x yaws, scored coarsely on a strongly
     # max-filtered field with a subset of the points; the best are refined by the correlative
@@ -247,14 +339,19 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
         poses, scores = jax.vmap(refine)(global_cands[best])
         return poses[jnp.argmax(scores)]
 
-    def solve(win_pose, win_pts, win_valid, win_odom, slot_ok, prior):
+    def solve(win_pose, win_pts, win_valid, win_odom, slot_ok, prior, prior_sigma=None,
+              want_cov=False, local=None):
+        prior_sigma = prior_sigma_default if prior_sigma is None else prior_sigma
         use = win_valid & slot_ok[:, None]
         meas = se2.between(win_odom[:-1], win_odom[1:])
         pair_ok = slot_ok[:-1] & slot_ok[1:]
         first = jnp.argmax(slot_ok)     # the oldest valid slot
 
         def scan_part(poses):
-            return _scan_residual(field, mode, poses, win_pts, use, cfg)      # (K, P)
+            r = _scan_residual(field, mode, poses, win_pts, use, cfg)         # (K, P)
+            if local is None:
+                return r
+            return r.at[-1].set(_local_residual(field, local, poses[-1], win_pts[-1], use[-1], cfg))
 
         def other_part(x):
             poses = x.reshape(K, 3)
@@ -276,6 +373,10 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
             p = win_pts.shape[1]
             one = lambda q, pts, v: _scan_residual(field, mode, q[None], pts[None], v[None], cfg)[0]
             blocks = jax.vmap(jax.jacfwd(one))(poses, win_pts, use)             # (K, P, 3)
+            if local is not None:
+                last = jax.jacfwd(lambda q: _local_residual(field, local, q, win_pts[-1],
+                                                            use[-1], cfg))(poses[-1])
+                blocks = blocks.at[-1].set(last)
             ws = w[:K * p].reshape(K, p)
             rs = r[:K * p].reshape(K, p)
             hb = jnp.einsum("kpi,kp,kpj->kij", blocks, ws, blocks)              # (K, 3, 3)
@@ -288,10 +389,52 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
             g = gb.reshape(-1) + (Jo * wo[:, None]).T @ r[K * p:]
             return H, g
 
-        x, info = levenberg_marquardt(residuals, win_pose.reshape(-1), loss=cfg.loss,
-                                      scale=cfg.loss_scale, max_iterations=cfg.lm_iterations,
-                                      tol=1e-6, normal_equations=normal_equations)
-        return x.reshape(K, 3), info
+        out = levenberg_marquardt(residuals, win_pose.reshape(-1), loss=cfg.loss,
+                                  scale=cfg.loss_scale, max_iterations=cfg.lm_iterations,
+                                  tol=cfg.lm_tol, normal_equations=normal_equations,
+                                  return_hessian=want_cov)
+        if not want_cov:
+            x, info = out
+            return x.reshape(K, 3), info
+        # Laplace approximation: the newest node's block of (J^T W J)^-1 at the last
+        # linearisation (whitened residuals, so this is a covariance in m^2 / rad^2).
+        x, info, H = out
+        cov = jnp.linalg.inv(H + 1e-6 * jnp.eye(3 * K, dtype=H.dtype))[-3:, -3:]
+        return x.reshape(K, 3), info, 0.5 * (cov + cov.T)
+
+    L = int(cfg.local_map_cells)
+    lres = float(field.resolution)
+    taps = np.exp(-0.5 * (np.arange(-2, 3) / max(cfg.local_map_blur, 1e-3)) ** 2)
+    taps = jnp.asarray(taps / taps.max(), jnp.float32)
+
+    def local_map(poses, pts, use, center):
+        """A probability grid of ``L x L`` cells around ``center`` from the hits of the
+        window's older nodes (``poses`` (K, 3), ``pts`` (K, P, 2), ``use`` (K, P)): each hit
+        adds a Gaussian bump of ``local_map_blur`` cells, capped at ``local_map_p``."""
+        xy = _move(poses, pts).reshape(-1, 2)
+        ok = use.reshape(-1)
+        o = jnp.floor((center[:2] - 0.5 * L * lres - field.origin[:2]) / lres) * lres + field.origin[:2]
+        ij = jnp.floor((xy - o) / lres).astype(jnp.int32)
+        inside = ok & (ij >= 0).all(-1) & (ij < L).all(-1)
+        flat = jnp.where(inside, ij[:, 1] * L + ij[:, 0], L * L)
+        hits = jnp.zeros(L * L + 1, jnp.float32).at[flat].add(1.0)[:-1].reshape(L, L)
+        hits = jnp.minimum(hits, 1.0)
+        pad = jnp.pad(hits, 2)
+        g = sum(taps[k] * pad[k:k + L, :] for k in range(5))
+        g = sum(taps[k] * g[:, k:k + L] for k in range(5))
+        vals = cfg.local_map_p * jnp.minimum(g, 1.0)
+        return Field(vals, jnp.concatenate([o, jnp.zeros(1, jnp.float32)]), field.resolution,
+                     jnp.float32(0.0))
+
+    return _Parts(score, correlative, wide_correlative, global_search, solve, K, local_map)
+
+
+def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
+    """A jitted ``track(init_pose (3,), points (T, P, 2), valid (T, P), odom (T, 3)) ->
+    (poses (T, 3), TrackInfo)`` for one start (see :func:`make_batch_tracker` for many)."""
+    parts = _build(field, cfg, mode)
+    score, correlative, global_search, solve, K = (parts.score, parts.correlative,
+                                                   parts.global_search, parts.solve, parts.K)
 
     def step(state, inp):
         (win_pose, win_pts, win_valid, win_odom, slot_ok, prior, last_pose, last_odom,
@@ -354,3 +497,229 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
         return poses, info
 
     return track
+
+
+class BatchInfo(NamedTuple):
+    """Per start and node scan (S, N): score (mean probability / closeness of the node's
+    points after the solve), cost and iterations (LM), relocalized (a global search reset
+    the start's window at this node)."""
+
+    score: jax.Array
+    cost: jax.Array
+    iterations: jax.Array
+    relocalized: jax.Array
+
+
+def node_schedule(odom: np.ndarray, cfg: GBLConfig) -> np.ndarray:
+    """Indices of the scans that become nodes: the first scan, then every scan whose odometry
+    moved more than ``node_distance`` or turned more than ``node_angle_deg`` since the last
+    node.  It depends on the odometry only, so it is the same for every start."""
+    odom = np.asarray(odom, np.float64)
+    out = [0]
+    ref = odom[0]
+    lim = math.radians(cfg.node_angle_deg)
+    for t in range(1, len(odom)):
+        d = se2.between(ref, odom[t])
+        if math.hypot(d[0], d[1]) > cfg.node_distance or abs(d[2]) > lim:
+            out.append(t)
+            ref = odom[t]
+    return np.asarray(out, np.int64)
+
+
+def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
+    """Many starts along one sequence in one jitted call.
+
+    Returns ``track(init_poses (S, 3), points (N, P, 2), valid (N, P), odom (N, 3)) ->
+    (poses (S, N, 3), covariances (S, N, 3, 3), BatchInfo)`` over the **node scans only**
+    (:func:`node_schedule`; the poses in between are the last node's estimate moved by the
+    odometry, see :func:`ogm2pgbm_jax.gbl.run.run_gbl`).
+
+    Unlike ``vmap(make_tracker(...))`` the scans' ring buffer is shared by the starts, the
+    first node gets a wider correlative search (``init_search_*``) and a prior of
+    ``init_sigma``, and the global search runs unbatched behind a ``lax.cond`` on "some start
+    is lost" (its result depends on the scan only), so batched tracking keeps
+    relocalization at no cost while every start tracks.  Covariances (with
+    ``cfg.covariance``) are the Laplace approximation of the newest node's marginal in the
+    window; zeros otherwise.
+    """
+    parts = _build(field, cfg, mode)
+    K = parts.K
+    init_sigma = jnp.asarray(cfg.init_sigma, jnp.float32)
+    prior_sigma = jnp.asarray(cfg.prior_sigma, jnp.float32)
+
+    def one_start(st, shared, new_shared, inp):
+        win_pose, slot_ok, prior, psig, last_pose, typical, bad = st
+        _, _, _, last_odom = shared
+        wpts, wv, wo, _ = new_shared
+        pts, valid, odom = inp
+        pred = se2.compose(last_pose, se2.between(last_odom, odom))
+        local = None
+        if cfg.local_map and mode == "probability":
+            # The older nodes: slots 1.. of the old window, slots 0..K-2 of the new one.
+            old_ok = jnp.concatenate([slot_ok[1:], jnp.zeros(1, bool)])
+            local = parts.local_map(jnp.concatenate([win_pose[1:], pred[None]]), wpts,
+                                    wv & old_ok[:, None], pred)
+        if cfg.csm and local is not None:
+            guess = parts.correlative(pred, pts, valid, local)
+        else:
+            guess = parts.correlative(pred, pts, valid) if cfg.csm else pred
+        leaving = slot_ok[0] & slot_ok.all()
+        new_prior = jnp.where(leaving, win_pose[1], prior)
+        new_psig = jnp.where(leaving, prior_sigma, psig)
+        wp = jnp.concatenate([win_pose[1:], guess[None]])
+        ok = jnp.concatenate([slot_ok[1:], jnp.ones(1, bool)])
+        if cfg.covariance:
+            sol, info, cov = parts.solve(wp, wpts, wv, wo, ok, new_prior, new_psig, True, local)
+        else:
+            sol, info = parts.solve(wp, wpts, wv, wo, ok, new_prior, new_psig, False, local)
+            cov = jnp.zeros((3, 3), jnp.float32)
+        est = sol[-1]
+        sc = parts.score(field, est, pts, valid)
+        failed = sc < cfg.fail_ratio * typical
+        new_bad = jnp.where(failed, bad + 1, 0)
+        new_typical = jnp.where(jnp.isnan(typical), sc,
+                                jnp.where(failed, typical,
+                                          cfg.score_memory * typical + (1 - cfg.score_memory) * sc))
+        st2 = (sol, ok, new_prior, new_psig, est, new_typical, new_bad)
+        return st2, (est, cov.astype(jnp.float32), sc.astype(jnp.float32),
+                     info.cost.astype(jnp.float32), info.iterations.astype(jnp.int32))
+
+    def fresh(pose, odom, last_odom):
+        # A restarted window whose prediction at this node is ``pose``.
+        return (jnp.tile(pose, (K, 1)), jnp.zeros(K, bool), pose, init_sigma,
+                se2.compose(pose, se2.between(odom, last_odom)), jnp.float32(jnp.nan),
+                jnp.int32(0))
+
+    def select(mask, new, old):
+        return tuple(jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+                     for a, b in zip(old, new))
+
+    def step(carry, inp):
+        states, shared = carry
+        pts, valid, odom, over, hold, wide = inp
+        inp = (pts, valid, odom)
+        wpts, wv, wo, last_odom = shared
+        if over is not None:
+            def widen(o):
+                return jax.vmap(lambda q: parts.wide_correlative(q, pts, valid))(o)
+
+            o = jax.lax.cond(wide.any(), widen, lambda o: o, over)
+            o = jnp.where(wide[:, None], o, over)
+            states = select(hold, jax.vmap(lambda q: fresh(q, odom, last_odom))(o), states)
+        new_shared = (jnp.concatenate([wpts[1:], pts[None]]),
+                      jnp.concatenate([wv[1:], valid[None]]),
+                      jnp.concatenate([wo[1:], odom[None]]), odom)
+        states, (est, cov, sc, cost, its) = jax.vmap(
+            lambda st: one_start(st, shared, new_shared, inp))(states)
+        reloc = jnp.zeros(est.shape[0], bool)
+        if cfg.relocalize:
+            lost = states[6] >= cfg.fail_nodes
+
+            def reset(args):
+                states, est, sc = args
+                pose = parts.global_search(pts, valid)
+                sc2 = parts.score(field, pose, pts, valid)
+                new_st = (jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
+                          prior_sigma, pose, sc2, jnp.int32(0))
+                pick = lambda a, b: jnp.where(lost.reshape((-1,) + (1,) * (a.ndim - 1)),
+                                              b[None] if b.ndim < a.ndim else b, a)
+                states = tuple(pick(a, b) for a, b in zip(states, new_st))
+                return states, pick(est, pose), jnp.where(lost, sc2, sc)
+
+            states, est, sc = jax.lax.cond(lost.any(), reset, lambda a: a, (states, est, sc))
+            reloc = lost
+        return (states, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
+
+    @jax.jit
+    def track(init_poses, points, valid, odom, override=None, hold=None, wide=None):
+        """``override`` (S, N, 3), ``hold`` (S, N), ``wide`` (S, N) (all or none): where
+        ``hold``, the start restarts at that node from ``override`` (after the wide search
+        where ``wide``), as in the GMCL hand-off."""
+        s = init_poses.shape[0]
+        p = points.shape[1]
+        init_poses = jnp.asarray(init_poses, jnp.float32)
+        if cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0 and cfg.csm:
+            init_poses = jax.vmap(lambda q: parts.wide_correlative(q, points[0], valid[0]))(init_poses)
+        states = (jnp.repeat(init_poses[:, None], K, 1), jnp.zeros((s, K), bool), init_poses,
+                  jnp.tile(init_sigma, (s, 1)), init_poses, jnp.full(s, jnp.nan, jnp.float32),
+                  jnp.zeros(s, jnp.int32))
+        shared = (jnp.zeros((K, p, 2), jnp.float32), jnp.zeros((K, p), bool),
+                  jnp.tile(odom[0], (K, 1)), odom[0])
+        if override is None:
+            xs = (points, valid, odom, None, None, None)
+        else:
+            sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
+            xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide))
+        _, (est, cov, info) = jax.lax.scan(step, (states, shared), xs)
+        sw = lambda a: jnp.swapaxes(a, 0, 1)
+        return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)
+
+    return track
+
+
+def load_config(config: Any, **overrides: Any) -> GBLConfig:
+    """A :class:`GBLConfig` from a config, a dict or a YAML file of its field names
+    (``configs/gbl.yaml``), then ``overrides``.  Unknown names and wrong types are one-line
+    :class:`ParameterError`\\ s naming the file and the field."""
+    import dataclasses
+    from pathlib import Path
+
+    where = "config"
+    if config is None:
+        values: dict[str, Any] = {}
+    elif isinstance(config, GBLConfig):
+        values = dataclasses.asdict(config)
+    elif isinstance(config, dict):
+        values = dict(config)
+    else:
+        import yaml
+
+        path = Path(config)
+        where = str(path)
+        if not path.is_file():
+            raise ParameterError(f"{path}: no such GBL config file")
+        try:
+            values = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as e:
+            raise ParameterError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        if not isinstance(values, dict):
+            raise ParameterError(f"{path}: expected a mapping of GBLConfig fields")
+        values = values.get("gbl", values) if isinstance(values.get("gbl"), dict) else values
+    values.update(overrides)
+    fields = {f.name: f for f in dataclasses.fields(GBLConfig)}
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        if name not in fields:
+            import difflib
+
+            close = difflib.get_close_matches(str(name), list(fields), 1)
+            hint = f"; did you mean {close[0]!r}" if close else ""
+            raise ParameterError(f"{where}: unknown GBL parameter {name!r}{hint}")
+        default = getattr(GBLConfig(), name)
+        try:
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise TypeError
+                out[name] = value
+            elif isinstance(default, int):
+                if isinstance(value, bool) or int(value) != value:
+                    raise TypeError
+                out[name] = int(value)
+            elif isinstance(default, float):
+                if isinstance(value, bool):
+                    raise TypeError
+                out[name] = float(value)
+            elif isinstance(default, tuple):
+                v = tuple(float(x) for x in value)
+                if len(v) != len(default):
+                    raise TypeError
+                out[name] = v
+            else:
+                out[name] = str(value)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{where}: GBL parameter {name} must be like {default!r}, got "
+                                 f"{value!r}") from None
+    try:
+        return GBLConfig(**out)
+    except ParameterError as e:
+        raise ParameterError(f"{where}: {e}") from None

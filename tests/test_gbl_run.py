@@ -1,0 +1,178 @@
+"""run_gbl / run_gmcl_gbl on a synthetic drive through the built-in office, and their bad inputs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+import ogm2pgbm_jax as og
+from ogm2pgbm_jax import filters, se2
+from ogm2pgbm_jax.errors import MapError, ParameterError
+from ogm2pgbm_jax.filters.synthetic import synthetic_sequence
+from ogm2pgbm_jax.gbl import (
+    GBLConfig,
+    check_lidar,
+    check_map_frame,
+    node_schedule,
+    perturbed_starts,
+    run_gbl,
+    run_gmcl_gbl,
+)
+from ogm2pgbm_jax.gbl.tracker import load_config
+
+# Small and quick: the same config everywhere so the tracker compiles once.
+CFG = GBLConfig(window=5, points=120)
+# A small GMCL (as tests/test_filters_run.py's filter, plus GMCL's defaults).
+GMCL_SETS = {"max_particles": 400, "min_particles": 100, "odom_model_type": "omni",
+             "alpha3": 0.8, "alpha5": 0.1, "max_beams": 30, "laser_likelihood_max_dist": 2.5,
+             "pf_err": 0.01, "update_min_d": 0.1, "update_min_a": 0.3}
+
+
+@pytest.fixture(scope="module")
+def office():
+    grid = og.builtin_map()
+    pgbm = og.ogm_to_pgbm(grid)
+    # The laser 10 cm ahead of the base: the tracker must estimate T_map_base.
+    seq = synthetic_sequence(grid, pgbm.lidar, rate=10.0, seed=1, duration=25.0,
+                             T_base_laser=(0.1, 0.0, 0.0))
+    return grid, pgbm, seq
+
+
+def errors(res):
+    e = np.linalg.norm(res.poses[..., :2] - res.ground_truth[None, :, :2], axis=-1)
+    yaw = np.abs(se2.wrap_angle(res.poses[..., 2] - res.ground_truth[None, :, 2]))
+    return e, yaw
+
+
+def test_perturbed_starts_have_the_asked_magnitudes():
+    pose = np.array([1.0, 2.0, 3.1])
+    s = perturbed_starts(jax.random.key(3), pose, 50, (0.3, np.radians(10.0)))
+    assert s.shape == (50, 3) and np.array_equal(s[0], pose)
+    np.testing.assert_allclose(np.hypot(*(s[1:, :2] - pose[:2]).T), 0.3, atol=1e-9)
+    np.testing.assert_allclose(np.abs(se2.wrap_angle(s[1:, 2] - pose[2])), np.radians(10.0),
+                               atol=1e-9)
+    assert (s[:, 2] >= -np.pi).all() and (s[:, 2] < np.pi).all()
+    # Directions and sides vary; same key, same starts.
+    assert np.ptp(np.arctan2(*(s[1:, 1::-1] - pose[1::-1]).T)) > 3.0
+    assert np.array_equal(s, perturbed_starts(jax.random.key(3), pose, 50, (0.3, np.radians(10.0))))
+
+
+def test_node_schedule_follows_the_motion_filter():
+    odom = np.c_[np.arange(0, 1.0, 0.03), np.zeros(34), np.zeros(34)]
+    sched = node_schedule(odom, GBLConfig(node_distance=0.1))
+    # Every 4th pose is > 0.1 m past the last node (0.12 m).
+    np.testing.assert_array_equal(sched, np.arange(0, 34, 4))
+
+
+def test_run_gbl_tracks_from_every_perturbed_start(office):
+    grid, pgbm, seq = office
+    res = run_gbl(jax.random.key(0), pgbm, seq, num_starts=4, config=CFG, grid=grid)
+    t = len(seq.scan_stamps)
+    assert (res.method, res.global_localization) == ("gbl", False)
+    assert res.poses.shape == (4, t, 3) and res.covariances.shape == (4, t, 3, 3)
+    np.testing.assert_array_equal(res.stamps, seq.scan_stamps)
+    np.testing.assert_array_equal(res.ground_truth, seq.gt_poses)
+    e, yaw = errors(res)
+    # 0.3 m / 10 deg off at the start, tracked to within centimetres after a few nodes.
+    settled = seq.scan_stamps >= 2.0
+    assert np.sqrt(np.mean(e[:, settled] ** 2, axis=1)).max() < 0.03
+    assert e[:, settled].max() < 0.15
+    assert np.degrees(np.sqrt(np.mean(yaw[:, settled] ** 2, axis=1))).max() < 1.0
+    # The starts' offsets are corrected: dead reckoning from the same perturbed starts
+    # (documented: perturbed_starts of the same key) keeps them.
+    starts = perturbed_starts(jax.random.key(0), seq.gt_poses[0], 4, (0.3, np.radians(10.0)))
+    rel = se2.between(seq.odom_poses[:1], seq.odom_poses)
+    for i in range(1, 4):
+        dead = se2.compose(np.broadcast_to(starts[i], rel.shape), rel)
+        dead_e = np.linalg.norm(dead[:, :2] - seq.gt_poses[:, :2], axis=1)
+        assert np.sqrt(np.mean(dead_e[settled] ** 2)) > 3 * np.sqrt(np.mean(e[i, settled] ** 2))
+    # Info and covariances.
+    info = res.info
+    assert info.node[0] and info.node.sum() == len(node_schedule(seq.odom_poses, CFG))
+    assert np.isnan(info.score[:, ~info.node]).all() and (info.score[:, info.node] > 0.3).all()
+    assert not info.relocalized.any() and info.tracking.all()
+    c = res.covariances
+    np.testing.assert_allclose(c, np.swapaxes(c, -1, -2), atol=1e-9)
+    assert (np.linalg.eigvalsh(c) > 0).all()
+    m = res.metrics()
+    assert m["method"] == "gbl" and m["summary"]["num_failed"] == 0
+    # Deterministic: the same key gives the same bits.
+    again = run_gbl(jax.random.key(0), pgbm, seq, num_starts=4, config=CFG, grid=grid)
+    assert np.array_equal(again.poses, res.poses)
+
+
+def test_run_gmcl_gbl_hands_off_once_gmcl_is_certain(office):
+    grid, pgbm, seq = office
+    g = filters.gmcl(None, **GMCL_SETS)
+    res = run_gmcl_gbl(jax.random.key(1), pgbm, grid, seq, num_seeds=3, gmcl=g, config=CFG)
+    assert (res.method, res.global_localization, res.num_seeds) == ("gmcl+gbl", True, 3)
+    # The same GMCL run on its own: before the hand-off the poses are GMCL's.
+    ref = filters.run_filter(jax.random.key(1), g, grid, seq, 3, global_localization=True)
+    var = np.diagonal(ref.covariances, axis1=-2, axis2=-1)
+    h = res.info.handoff_index
+    e, _ = errors(res)
+    e_ref = np.linalg.norm(ref.poses[..., :2] - ref.ground_truth[None, :, :2], axis=-1)
+    for i in range(3):
+        first = np.flatnonzero((var[i] < 0.05).all(-1))
+        assert len(first) and h[i] >= first[0]
+        assert h[i] - first[0] <= 3              # the next node (a 0.1 m motion filter)
+        np.testing.assert_array_equal(res.poses[i, :h[i]], ref.poses[i, :h[i]])
+        assert not res.info.tracking[i, :h[i]].any() and res.info.tracking[i, h[i]:].all()
+        # The GBL restarts from GMCL's pose (within its wide start search).
+        assert np.linalg.norm(res.poses[i, h[i], :2] - ref.poses[i, h[i], :2]) < 0.6
+        # The office's corridors look alike: where GMCL converged to the right place, the
+        # GBL tracks from there.
+        if e_ref[i, first[0]] < 0.3:
+            assert e[i, h[i] + 10:].max() < 0.15
+            assert np.sqrt(np.mean(e[i, h[i] + 10:] ** 2)) < 0.03
+
+
+def test_lidar_spec_of_the_pgbm_must_match(office):
+    _, pgbm, seq = office
+    short = dataclasses.replace(pgbm, lidar=dataclasses.replace(pgbm.lidar, range_max=5.0))
+    with pytest.raises(ParameterError, match="range_max is 10.0 but the PGBM was built with 5.0"):
+        run_gbl(jax.random.key(0), short, seq, num_starts=2, config=CFG)
+    # Converted: returns beyond the map's range are dropped.
+    assert check_lidar(short, seq.lidar, convert=True) == 5.0
+    assert check_lidar(pgbm, seq.lidar) is None
+
+
+def test_map_frame_of_the_sequence_must_be_the_pgbms(office):
+    grid, pgbm, seq = office
+    check_map_frame(pgbm, grid)
+    moved = dataclasses.replace(grid, origin=(grid.origin[0] + 0.5, grid.origin[1], 0.0)) \
+        if dataclasses.is_dataclass(grid) else None
+    if moved is None:
+        pytest.skip("OccupancyGrid is not a dataclass")
+    with pytest.raises(MapError, match="origin .* differs from the PGBM's map frame"):
+        run_gbl(jax.random.key(0), pgbm, seq, num_starts=2, config=CFG, grid=moved)
+
+
+def test_window_of_zero_nodes_and_other_bad_configs_are_errors(tmp_path):
+    with pytest.raises(ParameterError, match="window must be an integer >= 1"):
+        GBLConfig(window=0)
+    with pytest.raises(ParameterError, match="window must be an integer >= 1"):
+        load_config({"window": 0})
+    f = tmp_path / "gbl.yaml"
+    f.write_text("windw: 5\n")
+    with pytest.raises(ParameterError, match=r"gbl.yaml: unknown GBL parameter 'windw'; did you "
+                                             r"mean 'window'"):
+        load_config(f)
+    f.write_text("window: ten\n")
+    with pytest.raises(ParameterError, match="gbl.yaml: GBL parameter window must be like 10"):
+        load_config(f)
+
+
+def test_bad_run_arguments_are_errors(office):
+    grid, pgbm, seq = office
+    with pytest.raises(ParameterError, match="num_starts"):
+        run_gbl(jax.random.key(0), pgbm, seq, num_starts=0, config=CFG)
+    with pytest.raises(ParameterError, match="perturbation"):
+        run_gbl(jax.random.key(0), pgbm, seq, perturbation=(-1.0, 0.1), config=CFG)
+    with pytest.raises(ParameterError, match="PoseGraphMap"):
+        run_gbl(jax.random.key(0), grid, seq, config=CFG)
+    with pytest.raises(ParameterError, match="handoff_cov"):
+        run_gmcl_gbl(jax.random.key(0), pgbm, grid, seq, handoff_cov=0.0)

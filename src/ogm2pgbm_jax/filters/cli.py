@@ -65,7 +65,7 @@ def run_localization(
     from .. import __version__
     from .._fileio import write_text_atomic
     from ..maps.io import load_map
-    from ..sim.sequence import format_tum, load_sequence_dir
+    from ..sim.sequence import load_sequence_dir
     from .pf import amcl, gmcl
     from .runner import run_filter
 
@@ -96,11 +96,7 @@ def run_localization(
     res = run_filter(jax.random.key(seed), filt, grid, seq, num_seeds=int(num_seeds),
                      initial_pose=initial_pose, global_localization=global_localization)
     _progress(f"ran in {res.wall_s:.1f} s (compilation included)")
-    files = []
-    for i in range(res.num_seeds):
-        name = f"trajectory_seed{i:02d}.tum"
-        write_text_atomic(out_dir / name, format_tum(res.stamps, res.poses[i].astype(np.float64)))
-        files.append(name)
+    files = _write_trajectories(out_dir, res)
     settings = {
         "map": str(map_path), "sequence_dir": str(seq_dir), "seed": seed,
         "config_file": str(config) if config else None, "config": _plain(filt.config.to_dict()),
@@ -132,7 +128,7 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_see
     from ..gbl.tracker import load_config
     from ..maps.io import load_map
     from ..pgbm.io import load_pgbm
-    from ..sim.sequence import format_tum, load_sequence_dir
+    from ..sim.sequence import load_sequence_dir
     from .pf import gmcl
 
     if isinstance(num_starts, bool) or int(num_starts) < 1:
@@ -196,11 +192,7 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_see
                  "handoff_time_s": [None if h < 0 else float(res.stamps[h])
                                     for h in res.info.handoff_index]}
     _progress(f"ran in {res.wall_s:.1f} s (compilation included)")
-    files = []
-    for i in range(res.num_seeds):
-        name = f"trajectory_seed{i:02d}.tum"
-        write_text_atomic(out_dir / name, format_tum(res.stamps, res.poses[i].astype(np.float64)))
-        files.append(name)
+    files = _write_trajectories(out_dir, res)
     settings = {
         "map": str(map_path) if map_path else None, "pgbm": pgbm_source,
         "sequence_dir": str(seq_dir), "seed": seed,
@@ -219,6 +211,19 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_see
     write_text_atomic(out_dir / "metrics.json", json.dumps(out, indent=2) + "\n")
     return out
 
+
+
+def _write_trajectories(out_dir: Path, res: Any) -> list[str]:
+    """One TUM file per seed / start of ``res`` in ``out_dir``; returns their names."""
+    from .._fileio import write_text_atomic
+    from ..sim.sequence import format_tum
+
+    files = []
+    for i in range(res.num_seeds):
+        name = f"trajectory_seed{i:02d}.tum"
+        write_text_atomic(out_dir / name, format_tum(res.stamps, res.poses[i].astype(np.float64)))
+        files.append(name)
+    return files
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}

@@ -62,7 +62,7 @@ import shutil
 import tempfile
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -429,13 +429,20 @@ def write_bag(
         )
     _check_target(path, fmt)
 
+    return write_bag_atomically(
+        path, fmt, lambda writer: _write_messages(writer, fmt, pgbm, idx, stamps,
+                                                  {"scan": scan_topic, "odom": odom_topic}, frames))
+
+
+def write_bag_atomically(path: Path, fmt: str, fill: Callable[[Any], None]) -> Path:
+    """Write a ROS 1 bag or a ROS 2 MCAP bag at ``path`` with ``fill(writer)``: the bag is built
+    in a scratch directory beside ``path`` (same file system: the final rename is atomic) under
+    ``path``'s own name, as rosbag2 names its storage file after its directory, then moved into
+    place; a failure leaves nothing behind (``ParameterError`` naming the path)."""
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin
     from rosbags.rosbag2 import Writer as Writer2
 
-    # The bag is built in a scratch directory beside ``path`` (same file system: the final
-    # rename is atomic) under ``path``'s own name, as rosbag2 names its storage file after
-    # its directory.
     inner = path.stem if (fmt == "mcap" and path.suffix.lower() == ".mcap") else path.name
     blocker = next((p for p in path.parents if os.path.lexists(p) and not p.is_dir()), None)
     if blocker is not None:
@@ -452,8 +459,7 @@ def write_bag(
         else:
             writer = Writer2(new, version=_ROS2_BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
         with writer:
-            _write_messages(writer, fmt, pgbm, idx, stamps,
-                            {"scan": scan_topic, "odom": odom_topic}, frames)
+            fill(writer)
         _fsync_tree(new)
         _move_into_place(new, path, scratch)
     except OSError as exc:

@@ -27,11 +27,8 @@ Ranges outside ``[range_min, range_max]``, NaN and -inf become ``inf``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-import shutil
-import tempfile
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -42,11 +39,10 @@ from .. import se2
 from ..errors import ParameterError
 from ..pgbm.rosbag import (
     BagSink,
-    _check_target,
-    _fsync_tree,
     Messages,
-    _move_into_place,
+    _check_target,
     resolve_format,
+    write_bag_atomically,
 )
 from ..sensors.lidar import LidarSpec
 from .sequence import Sequence
@@ -121,30 +117,7 @@ def write_sequence_bag(
         raise ParameterError(f"sequence {seq.name!r} has no scans: nothing to record")
     _check_target(path, fmt)
 
-    from rosbags.rosbag1 import Writer as Writer1
-    from rosbags.rosbag2 import StoragePlugin
-    from rosbags.rosbag2 import Writer as Writer2
-
-    inner = path.stem if (fmt == "mcap" and path.suffix.lower() == ".mcap") else path.name
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        scratch = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot write a bag there ({exc.strerror or exc})") from None
-    try:
-        new = scratch / inner
-        writer: Any = (Writer1(new) if fmt == "ros1"
-                       else Writer2(new, version=8, storage_plugin=StoragePlugin.MCAP))
-        with writer:
-            _write(writer, fmt, seq, topics, frames)
-        _fsync_tree(new)
-        _move_into_place(new, path, scratch)
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot write the bag ({exc.strerror or exc})") from None
-    finally:
-        with contextlib.suppress(OSError):
-            shutil.rmtree(scratch)
-    return path
+    return write_bag_atomically(path, fmt, lambda w: _write(w, fmt, seq, topics, frames))
 
 
 def _write(writer: Any, fmt: str, seq: Sequence, topics: dict[str, str],

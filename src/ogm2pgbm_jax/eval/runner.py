@@ -63,7 +63,7 @@ METHODS = ("amcl", "gmcl", "gbl", "gmcl+gbl")
 JOBS = (("amcl", "tracking"), ("gmcl", "tracking"), ("gbl", "tracking"),
         ("amcl", "global"), ("gmcl", "global"), ("gmcl+gbl", "global"))
 LABELS = {"amcl": "AMCL", "gmcl": "GMCL", "gbl": "GBL", "gmcl+gbl": "GMCL+GBL"}
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 def _positive_int(name: str, value: Any) -> int:
@@ -259,27 +259,34 @@ class CellCache:
         return self.root / seq / f"{method.replace('+', '_')}-{mode}" / key / f"seed{seed:03d}.npz"
 
     def load(self, seq: str, method: str, mode: str, key: str, seed: int,
-             num_poses: int) -> np.ndarray | None:
+             num_poses: int, covariances: bool = False):
+        """The cached poses (T, 3) of a seed, or ``(poses, covariances (T, 3, 3))`` with
+        ``covariances=True``; None when missing (or saved without covariances), corrupt
+        entries are reported and recomputed."""
         p = self.path(seq, method, mode, key, seed)
         if not p.exists():
             return None
         try:
             with np.load(p, allow_pickle=False) as z:
                 poses = np.array(z["poses"])
+                cov = np.array(z["covariances"]) if "covariances" in z.files else None
                 meta = json.loads(str(z["meta"]))
                 check = str(z["check"])
             if meta.get("key") != key or meta.get("seed") != seed \
-                    or poses.shape != (num_poses, 3) or check != _array_check(poses):
+                    or poses.shape != (num_poses, 3) or check != _array_check(poses, cov) \
+                    or (cov is not None and cov.shape != (num_poses, 3, 3)):
                 raise ValueError("content does not match its key")
         except Exception as exc:  # any unreadable / damaged file: recompute
             self.log(f"cache entry {p} is corrupt ({type(exc).__name__}: "
                      f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'}); recomputing it")
             self.recomputed.append(str(p))
             return None
+        if covariances:
+            return None if cov is None else (poses, cov)
         return poses
 
     def save(self, seq: str, method: str, mode: str, key: str, seed: int,
-             poses: np.ndarray) -> None:
+             poses: np.ndarray, covariances: np.ndarray | None = None) -> None:
         if not self.write:
             return
         from .._fileio import atomic_write
@@ -287,17 +294,23 @@ class CellCache:
         p = self.path(seq, method, mode, key, seed)
         p.parent.mkdir(parents=True, exist_ok=True)
         poses = np.asarray(poses, np.float32)
+        extra = {} if covariances is None else \
+            {"covariances": np.asarray(covariances, np.float32)}
         buf = io.BytesIO()
-        np.savez(buf, poses=poses, check=np.asarray(_array_check(poses)),
+        np.savez(buf, poses=poses, check=np.asarray(_array_check(poses,
+                                                                 extra.get("covariances"))),
                  meta=np.asarray(json.dumps({"key": key, "seed": seed, "sequence": seq,
                                              "method": method, "mode": mode,
-                                             "format": CACHE_FORMAT})))
+                                             "format": CACHE_FORMAT})), **extra)
         with atomic_write(p) as f:
             f.write(buf.getvalue())
 
 
-def _array_check(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16]
+def _array_check(a: np.ndarray, b: np.ndarray | None = None) -> str:
+    h = hashlib.sha256(np.ascontiguousarray(a).tobytes())
+    if b is not None:
+        h.update(np.ascontiguousarray(b).tobytes())
+    return h.hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------------------
@@ -373,7 +386,8 @@ class Runner:
     def method_config(self, method: str) -> dict[str, Any]:
         if method in self.filters:
             return self.filters[method].config.to_dict()
-        out: dict[str, Any] = {"gmcl": self.filters["gmcl"].config.to_dict()} \
+        out: dict[str, Any] = {"gmcl": self.filters["gmcl"].config.to_dict(),
+                               "handoff_from": "gmcl/global"} \
             if method == "gmcl+gbl" else {"gbl_starts": self.cfg.gbl_starts}
         try:
             from ..gbl import GBLConfig
@@ -389,58 +403,115 @@ class Runner:
                       "threshold": self.cfg.threshold, "version": __version__,
                       "cache_format": CACHE_FORMAT})
 
-    def run(self, method: str, mode: str, seq_name: str, seq: Any, seq_digest: str) -> JobResult:
+    def _fmap(self, method: str, arrays: Any) -> Any:
+        # One prepared map (likelihood field, GMCL's energy map) per method and sensor: every
+        # sequence of the suite is localized in the same BIM map.
+        fk = (method, json.dumps(arrays.lidar.to_dict(), sort_keys=True),
+              tuple(np.asarray(arrays.T_base_laser, float).tolist()))
+        if fk not in self._fmaps:
+            self._fmaps[fk] = self.filters[method].prepare(self.grid, arrays.lidar,
+                                                           arrays.T_base_laser)
+        return self._fmaps[fk]
+
+    def _cached(self, method: str, mode: str, seq_name: str, key: str, n: int,
+                num_poses: int, covariances: bool):
+        """Process 0's cache hits, shared with every process: ``(poses, covs, need)``."""
         import jax
 
-        from ..filters.runner import sequence_arrays
-
-        arrays = sequence_arrays(seq)
-        num_poses = arrays.stamps.shape[0]
-        n = self.num_seeds(method)
-        key = self.cell_key(method, mode, seq_digest)
         poses = np.full((n, num_poses, 3), np.nan, np.float32)
+        covs = np.full((n, num_poses, 3, 3), np.nan, np.float32) if covariances else None
         need = np.ones(n, bool)
         if jax.process_index() == 0:
             for i in range(n):
-                got = self.cache.load(seq_name, method, mode, key, i, num_poses)
+                got = self.cache.load(seq_name, method, mode, key, i, num_poses,
+                                      covariances=covariances)
                 if got is not None:
-                    poses[i], need[i] = got, False
+                    if covariances:
+                        poses[i], covs[i] = got
+                    else:
+                        poses[i] = got
+                    need[i] = False
         need = _broadcast_need(need)
+        if jax.process_count() > 1 and covariances and not need.all():
+            from jax.experimental import multihost_utils
+
+            poses, covs = (np.asarray(a) for a in
+                           multihost_utils.broadcast_one_to_all((poses, covs)))
+        return poses, covs, need
+
+    def _filter_cell(self, method: str, mode: str, seq_name: str, arrays: Any, key: str,
+                     covariances: bool = False):
+        """A particle-filter cell: every seed from the cache or computed (batched, sharded)
+        and saved.  Returns ``(poses, covs or None, computed seeds, wall seconds)``."""
+        from .distributed import run_filter_seeds
+
+        n, num_poses = self.cfg.seeds, arrays.stamps.shape[0]
+        poses, covs, need = self._cached(method, mode, seq_name, key, n, num_poses,
+                                         covariances)
+        todo = [int(i) for i in np.nonzero(need)[0]]
+        wall = 0.0
+        if todo:
+            t0 = time.perf_counter()
+            res = run_filter_seeds(job_key(self.cfg.seed, method, mode, seq_name),
+                                   self.filters[method], self.grid, arrays, todo,
+                                   global_localization=(mode == "global"),
+                                   fmap=self._fmap(method, arrays))
+            wall = time.perf_counter() - t0
+            new_p = np.asarray(res.poses, np.float32)
+            new_c = np.asarray(res.covariances, np.float32)
+            for j, i in enumerate(todo):
+                poses[i] = new_p[j]
+                if covs is not None:
+                    covs[i] = new_c[j]
+                # GMCL's global runs keep their covariances: GMCL+GBL hands off from them.
+                keep = new_c[j] if (method, mode) == ("gmcl", "global") else None
+                self.cache.save(seq_name, method, mode, key, i, new_p[j], keep)
+        return poses, covs, todo, wall
+
+    def run(self, method: str, mode: str, seq_name: str, seq: Any, seq_digest: str) -> JobResult:
+        """One (method, mode, sequence) cell.
+
+        Particle filters: the seeds missing from the cache are computed (seed ``i`` gives the
+        same numbers in any batch, see :func:`~.distributed.run_filter_seeds`).  GBL: its
+        starts are drawn inside ``run_gbl`` from one key, so a cell is computed whole.
+        GMCL+GBL hands off from the cell ``gmcl / global`` of the same sequence (read from
+        the cache, or computed and cached now), so GMCL runs once for both rows.
+        """
+        from ..filters.runner import RunResult, sequence_arrays
+
+        arrays = sequence_arrays(seq)
+        num_poses = arrays.stamps.shape[0]
+        key = self.cell_key(method, mode, seq_digest)
+        if method in self.filters:
+            poses, _, todo, wall = self._filter_cell(method, mode, seq_name, arrays, key)
+            return JobResult(method, mode, seq_name, poses, todo, wall, key)
+        n = self.num_seeds(method)
+        poses, _, need = self._cached(method, mode, seq_name, key, n, num_poses, False)
         todo = [int(i) for i in np.nonzero(need)[0]]
         wall = 0.0
         if todo:
             t0 = time.perf_counter()
             jkey = job_key(self.cfg.seed, method, mode, seq_name)
-            if method in self.filters:
-                from .distributed import run_filter_seeds
-
-                filt = self.filters[method]
-                # One prepared map (likelihood field, GMCL's energy map) per method and
-                # sensor: every sequence of the suite is localized in the same BIM map.
-                fk = (method, json.dumps(arrays.lidar.to_dict(), sort_keys=True),
-                      tuple(np.asarray(arrays.T_base_laser, float).tolist()))
-                if fk not in self._fmaps:
-                    self._fmaps[fk] = filt.prepare(self.grid, arrays.lidar, arrays.T_base_laser)
-                res = run_filter_seeds(jkey, filt, self.grid, arrays, todo,
-                                       global_localization=(mode == "global"),
-                                       fmap=self._fmaps[fk])
-                new = np.asarray(res.poses, np.float32)
+            if method == "gbl":
+                res = self.run_gbl(jkey, self.pgbm, seq, num_starts=n, grid=self.grid)
             else:
-                # GBL: its starts / seeds are drawn inside run_gbl from one key: compute all.
-                if method == "gbl":
-                    res = self.run_gbl(jkey, self.pgbm, seq, num_starts=n, grid=self.grid)
-                else:
-                    res = self.run_gmcl_gbl(jkey, self.pgbm, self.grid, seq, num_seeds=n,
-                                            gmcl=self.filters["gmcl"])
-                allp = np.asarray(res.poses, np.float32)
-                if allp.shape != (n, num_poses, 3):
-                    raise ParameterError(f"{method} returned poses of shape {allp.shape}, "
-                                         f"expected {(n, num_poses, 3)}")
-                new = allp[todo]
+                g_key = self.cell_key("gmcl", "global", seq_digest)
+                g_poses, g_covs, _, _ = self._filter_cell("gmcl", "global", seq_name, arrays,
+                                                          g_key, covariances=True)
+                g = RunResult(method="gmcl", sequence=seq_name, stamps=arrays.stamps,
+                              poses=g_poses, covariances=g_covs, info=None,
+                              ground_truth=arrays.ground_truth, global_localization=True,
+                              wall_s=0.0)
+                res = self.run_gmcl_gbl(jkey, self.pgbm, self.grid, seq, num_seeds=n,
+                                        gmcl=self.filters["gmcl"], gmcl_result=g)
+            allp = np.asarray(res.poses, np.float32)
+            if allp.shape != (n, num_poses, 3):
+                raise ParameterError(f"{method} returned poses of shape {allp.shape}, "
+                                     f"expected {(n, num_poses, 3)}")
             wall = time.perf_counter() - t0
-            for j, i in enumerate(todo):
-                poses[i] = new[j]
-                self.cache.save(seq_name, method, mode, key, i, new[j])
+            for i in todo:
+                poses[i] = allp[i]
+                self.cache.save(seq_name, method, mode, key, i, allp[i])
         return JobResult(method, mode, seq_name, poses, todo, wall, key)
 
 

@@ -156,7 +156,7 @@ def move_particle(model: str, pose: jax.Array, terms: jax.Array, noise: jax.Arra
 
 def sample_odometry(
     key: jax.Array, model: str, particles: jax.Array, odom_prev: Any, odom_now: Any,
-    alphas: Any,
+    alphas: Any, offset: Any = 0,
 ) -> jax.Array:
     """Move every particle ``(..., 3)`` by its own noisy copy of the odometry motion.
 
@@ -167,6 +167,8 @@ def sample_odometry(
         odom_prev, odom_now: (3,) odometry poses ``T_odom_base`` at the previous and the
             current update.
         alphas: (5,) ``alpha1 .. alpha5`` (>= 0).
+        offset: even index of the first particle (flattened) in a larger set: the noise is
+            that set's rows ``offset ...`` (prefix-stable draws, see :mod:`._random`).
 
     Returns:
         (..., 3) moved particles.
@@ -176,10 +178,14 @@ def sample_odometry(
     delta = odometry_delta(odom_prev, odom_now)
     alphas = jnp.asarray(alphas, jnp.float32)
     flat = particles.reshape(-1, 3)
-    # Noise drawn component-major (3, N), in its own computation (see _random.materialized;
-    # alphas are shared by all seeds of a run).
-    noise = _random.materialized(lambda: _random.normal(key, (3, flat.shape[0])),
-                                 alphas[0] >= 0)
+    # Noise drawn component-major (3, N), one counter-based draw per component (particle i of
+    # a set gets the same noise whichever chunk of it is moved), in its own computation (see
+    # _random.materialized; alphas are shared by all seeds of a run).
+    keys = jax.random.split(key, 3)
+    noise = _random.materialized(
+        lambda: jnp.stack([_random.normal(keys[i], (flat.shape[0],), offset)
+                           for i in range(3)]),
+        alphas[0] >= 0)
     terms = motion_terms(model, odom_prev, delta, alphas)
     moved = jax.vmap(move_particle, in_axes=(None, 0, None, 1))(model, flat, terms, noise)
     return moved.reshape(particles.shape)

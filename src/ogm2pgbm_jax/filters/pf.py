@@ -60,6 +60,10 @@ from .config import GMCL_DEFAULTS, FilterConfig, FilterParams, canonical_paramet
 from .resampling import SORTED_OUTPUT, get_resampler
 
 
+#: Particles per chunk of the motion and sensor update (see :meth:`FilterKernel.update`).
+CHUNK = 256
+
+
 # --------------------------------------------------------------------------------------
 # Data
 # --------------------------------------------------------------------------------------
@@ -393,10 +397,79 @@ class FilterKernel:
                                        jnp.float32),
         )
 
+    @property
+    def chunked(self) -> bool:
+        """Whether the motion and sensor update runs in chunks of :data:`CHUNK` particles,
+        only over the chunks that hold active particles.  Every model but the beam-skipping
+        likelihood field weighs each particle on its own (beam skipping votes over the set)."""
+        return not (self.laser_model_type == "likelihood_field_prob" and self.do_beamskip)
+
+    def num_chunks(self, active: jax.Array) -> jax.Array:
+        """() int32 chunks of :data:`CHUNK` particles that hold the active ones (a prefix)."""
+        return (jnp.sum(active).astype(jnp.int32) + (CHUNK - 1)) // CHUNK
+
+    def _move_and_weigh(self, k_motion, particles, active, odom_prev, odom_pose, params,
+                        loglik, num_chunks):
+        """Motion (+ GMCL optimal filter) and sensor update: ``(moved (N, 3), ll (N,))``."""
+        n = particles.shape[0]
+        a = self.N_aux_particles if self.use_optimal_filter else 1
+
+        def move(rows, offset):
+            if self.use_optimal_filter:
+                m = rows.shape[0]
+                aux = motion.sample_odometry(
+                    k_motion, self.odom_model_type,
+                    jnp.broadcast_to(rows[:, None, :], (m, a, 3)),
+                    odom_prev, odom_pose, params.alphas, offset * a)
+                moved, ll, _ = gmcl_filters.optimal_proposal(
+                    aux, lambda poses: loglik(poses, None))
+                return moved, ll
+            moved = motion.sample_odometry(k_motion, self.odom_model_type, rows, odom_prev,
+                                           odom_pose, params.alphas, offset)
+            return moved, loglik(moved, None)
+
+        if not self.chunked:
+            if self.use_optimal_filter:
+                aux = motion.sample_odometry(
+                    k_motion, self.odom_model_type,
+                    jnp.broadcast_to(particles[:, None, :], (n, a, 3)),
+                    odom_prev, odom_pose, params.alphas)
+                moved, ll, _ = gmcl_filters.optimal_proposal(
+                    aux, lambda poses: loglik(poses, jnp.repeat(active, a)))
+                return moved, ll
+            moved = motion.sample_odometry(k_motion, self.odom_model_type, particles,
+                                           odom_prev, odom_pose, params.alphas)
+            return moved, loglik(moved, active)
+
+        # Chunk i moves and weighs rows [i C, (i + 1) C) with the noise those rows get in a
+        # draw of the whole set (counter-based numbers), by one compiled loop body: a
+        # particle's numbers do not depend on how many chunks run (nor on the other seeds
+        # of a batch).  Rows past the last chunk keep their pose; their weight is -inf.
+        total = -(-n // CHUNK) * CHUNK
+        rows0 = jnp.concatenate([particles, jnp.zeros((total - n, 3), particles.dtype)], 0)
+
+        def body(i, carry):
+            out, ll = carry
+            start = i * CHUNK
+            moved, l_c = move(jax.lax.dynamic_slice_in_dim(rows0, start, CHUNK), start)
+            return (jax.lax.dynamic_update_slice_in_dim(out, moved, start, 0),
+                    jax.lax.dynamic_update_slice_in_dim(ll, l_c, start, 0))
+
+        count = self.num_chunks(active) if num_chunks is None else num_chunks
+        out, ll = jax.lax.fori_loop(0, jnp.minimum(count, total // CHUNK), body,
+                                    (rows0, jnp.zeros((total,), jnp.float32)))
+        return out[:n], ll[:n]
+
     def update(self, key: jax.Array, state: FilterState, fmap: FilterMap, params: FilterParams,
-               tables: Tables, odom_pose: jax.Array, used_ranges: jax.Array
-               ) -> tuple[FilterState, Info]:
-        """One filter update (no gating) with the used beams ``used_ranges`` (B,)."""
+               tables: Tables, odom_pose: jax.Array, used_ranges: jax.Array,
+               num_chunks: jax.Array | None = None) -> tuple[FilterState, Info]:
+        """One filter update (no gating) with the used beams ``used_ranges`` (B,).
+
+        ``num_chunks``: how many chunks of :data:`CHUNK` particles to move and weigh, at
+        least :meth:`num_chunks` of ``state.active`` (the default).  Under a ``vmap`` over
+        seeds, passing the largest count of the batch keeps the loop unbatched; the result
+        is the same, bit for bit, for any count that covers the active particles.
+        """
         n = self.max_particles
         k_motion, k_cross, k_res, k_inj, k_mix = jax.random.split(key, 5)
         scan = self.scan(fmap, params, used_ranges)
@@ -407,19 +480,8 @@ class FilterKernel:
             return self.log_likelihood(fmap, params, tables, scan, poses, vote_active,
                                        state.converged)
 
-        # Motion (+ GMCL optimal filter) and sensor update.
-        if self.use_optimal_filter:
-            a = self.N_aux_particles
-            aux = motion.sample_odometry(
-                k_motion, self.odom_model_type,
-                jnp.broadcast_to(state.particles[:, None, :], (n, a, 3)),
-                odom_prev, odom_pose, params.alphas)
-            particles, ll, _ = gmcl_filters.optimal_proposal(
-                aux, lambda poses: loglik(poses, jnp.repeat(active, a)))
-        else:
-            particles = motion.sample_odometry(k_motion, self.odom_model_type, state.particles,
-                                               odom_prev, odom_pose, params.alphas)
-            ll = loglik(particles, active)
+        particles, ll = self._move_and_weigh(k_motion, state.particles, active, odom_prev,
+                                             odom_pose, params, loglik, num_chunks)
         log_w = jnp.where(active, state.log_weights + ll, -jnp.inf)
         _, log_w_avg = core.normalize_log_weights(log_w, active)
         log_w_slow, log_w_fast = core.update_running_averages(

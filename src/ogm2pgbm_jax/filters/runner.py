@@ -1,8 +1,9 @@
 """Run a filter over a whole sequence for many seeds in one jitted call.
 
 ``run_filter(key, filter, grid, sequence, num_seeds=30)`` compiles one program per filter
-kernel and array shapes: a ``lax.scan`` over the scans whose body updates all seeds at once
-(``vmap``).  Which scans update the filter depends on the odometry only (nav2's
+kernel and array shapes: a ``lax.scan`` over the scans whose body updates the seeds one
+after the other (``lax.map``, so that a seed's numbers never depend on its batch), each
+over only the chunks of particles it has active (KLD sampling).  Which scans update the filter depends on the odometry only (nav2's
 ``update_min_d`` / ``update_min_a`` gate and GMCL's jump guard), the same for every seed, so
 the schedule is computed first and each scan takes one of three branches with an
 unbatched ``lax.switch``: follow the odometry (cheap), drop a jumped motion, or update.
@@ -198,18 +199,25 @@ def _run_impl(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: Fi
     num_steps = odom.shape[0]
     split = jax.vmap(lambda k: jax.random.split(k, num_steps + 1))(keys)  # (S, T + 1)
     init_keys, step_keys = split[:, 0], jnp.swapaxes(split[:, 1:], 0, 1)
+    # The seeds run one after the other (lax.map), not vectorized (vmap): XLA tiles a
+    # reduction over (seeds, particles) by its shape, so a vmapped seed's numbers would
+    # depend, in the last bits, on how many seeds share its batch or device.  Mapped, each
+    # seed runs the same program whatever the batch, the sharding or the cache hits, and
+    # moves and weighs only the chunks of its own active particles.
     if global_init:
-        states = jax.vmap(lambda k: kernel.init(k, fmap, params, ranges=first_scan))(init_keys)
+        states = jax.lax.map(lambda k: kernel.init(k, fmap, params, ranges=first_scan),
+                             init_keys)
     else:
-        states = jax.vmap(lambda k: kernel.init(k, fmap, params, pose=pose0, cov=cov0))(init_keys)
+        states = jax.lax.map(lambda k: kernel.init(k, fmap, params, pose=pose0, cov=cov0),
+                             init_keys)
 
     def body(states, x):
         m, odom_t, r_t, keys_t = x
         branches = [
-            lambda s: jax.vmap(lambda st: kernel.follow(st, odom_t))(s),
-            lambda s: jax.vmap(lambda st: kernel.drop_motion(st, odom_t))(s),
-            lambda s: jax.vmap(lambda k, st: kernel.update(k, st, fmap, params, tables, odom_t,
-                                                           r_t))(keys_t, s),
+            lambda s: jax.lax.map(lambda st: kernel.follow(st, odom_t), s),
+            lambda s: jax.lax.map(lambda st: kernel.drop_motion(st, odom_t), s),
+            lambda s: jax.lax.map(lambda ks: kernel.update(ks[0], ks[1], fmap, params, tables,
+                                                           odom_t, r_t), (keys_t, s)),
         ]
         return jax.lax.switch(m, branches, states)
 

@@ -60,47 +60,42 @@ def throughput(cells: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _table1_text(sm: dict[str, Any], n: int, f: int) -> str:
+    if f == n:
+        return f"failed ({f}/{n})"
+    t, r = sm["trans_rmse_m"], sm["rot_rmse_deg"]
+    return f"{_pm(t['mean'], t['std'], 100)} / {_pm(r['mean'], r['std'])}" \
+        + (f" ({f}/{n} failed)" if f else "")
+
+
+def _convergence_text(sm: dict[str, Any], n: int, f: int) -> str:
+    med = sm["convergence_time_s_median_all"]
+    ct = sm["convergence_time_s"]
+    return ("-" if med is None else f"{med:.1f} s") \
+        + (f" ({_pm(ct['mean'], ct['std'], 1, 1)})" if ct["mean"] is not None else "") \
+        + f", {f}/{n} failed"
+
+
 def table_rows(results: dict[str, Any]) -> tuple[list[str], list[list[str]], list[list[str]]]:
     """``(sequences, table1_rows, convergence_rows)`` as text cells."""
     idx = _index(results["cells"])
     seqs = list(results["sequences"])
-    t1, conv = [], []
-    for m, mode in TABLE1:
-        if not any((m, mode, s) in idx for s in seqs):
-            continue
-        row = [_row_label(m, mode)]
-        for s in seqs:
-            c = idx.get((m, mode, s))
-            if c is None:
-                row.append("skipped")
+
+    def rows(jobs, label, text):
+        out = []
+        for m, mode in jobs:
+            if not any((m, mode, s) in idx for s in seqs):
                 continue
-            sm = c["metrics"]["summary"]
-            n, f = c["num_seeds"], sm["num_failed"]
-            if f == n:
-                row.append(f"failed ({f}/{n})")
-                continue
-            t, r = sm["trans_rmse_m"], sm["rot_rmse_deg"]
-            row.append(f"{_pm(t['mean'], t['std'], 100)} / {_pm(r['mean'], r['std'])}"
-                       + (f" ({f}/{n} failed)" if f else ""))
-        t1.append(row)
-    for m, mode in GLOBAL:
-        if not any((m, mode, s) in idx for s in seqs):
-            continue
-        row = [LABELS[m]]
-        for s in seqs:
-            c = idx.get((m, mode, s))
-            if c is None:
-                row.append("skipped")
-                continue
-            sm = c["metrics"]["summary"]
-            n, f = c["num_seeds"], sm["num_failed"]
-            med = sm["convergence_time_s_median_all"]
-            ct = sm["convergence_time_s"]
-            row.append(("-" if med is None else f"{med:.1f} s")
-                       + (f" ({_pm(ct['mean'], ct['std'], 1, 1)})" if ct["mean"] is not None
-                          else "") + f", {f}/{n} failed")
-        conv.append(row)
-    return seqs, t1, conv
+            row = [label(m, mode)]
+            for s in seqs:
+                c = idx.get((m, mode, s))
+                row.append("skipped" if c is None else text(
+                    c["metrics"]["summary"], c["num_seeds"], c["metrics"]["summary"]["num_failed"]))
+            out.append(row)
+        return out
+
+    return (seqs, rows(TABLE1, _row_label, _table1_text),
+            rows(GLOBAL, lambda m, mode: LABELS[m], _convergence_text))
 
 
 def _md(header: list[str], rows: list[list[str]]) -> str:
@@ -247,13 +242,15 @@ def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) 
             c = idx.get((m, mode, s))
             if c is None:
                 continue
-            t = np.array([r["convergence_time_s"] for r in c["metrics"]["seeds"]
-                          if r["convergence_time_s"] is not None and not r["failed"]], float)
+            # As in Table 2: the median over all seeds, a failed seed never converging.
+            t = np.array([np.inf if r["failed"] or r["convergence_time_s"] is None
+                          else r["convergence_time_s"] for r in c["metrics"]["seeds"]], float)
             n, f = c["num_seeds"], c["metrics"]["summary"]["num_failed"]
             x = j + (k - (len(rows) - 1) / 2) * width
-            if t.size:
-                med = float(np.median(t))
+            med = float(np.median(t)) if t.size else np.inf
+            if np.isfinite(med):
                 lo, hi = np.percentile(t, [25, 75])
+                hi = min(hi, float(t[np.isfinite(t)].max()))
                 ax.bar(x, med, width * 0.9, color=COLORS[m], alpha=0.8,
                        label=LABELS[m] if j == 0 or not ax.get_legend_handles_labels()[1].count(
                            LABELS[m]) else None)
@@ -262,7 +259,7 @@ def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) 
                 if f:
                     ax.text(x, hi, f"{f}/{n}\nfailed", ha="center", va="bottom", fontsize=6)
             else:
-                ax.text(x, 0, "all\nfailed", ha="center", va="bottom", fontsize=6,
+                ax.text(x, 0, f"{f}/{n}\nfailed", ha="center", va="bottom", fontsize=6,
                         color=COLORS[m])
     handles, labels = ax.get_legend_handles_labels()
     seen = {}
@@ -278,8 +275,8 @@ def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) 
     ax.set_ylabel("convergence time [s]")
     ax.set_ylim(0, top * 1.3)
     ax.set_xlim(-0.5, len(seqs) - 0.5)
-    ax.set_title("Global localization: median time to within 0.5 m (whiskers: quartiles of "
-                 "the converged seeds)", fontsize=9)
+    ax.set_title("Global localization: median time to within 0.5 m over all seeds, a failed "
+                 "seed never converging (whiskers: quartiles)", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
     _save(fig, path)
     plt.close(fig)

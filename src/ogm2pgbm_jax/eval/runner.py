@@ -685,7 +685,8 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
             skipped[m] = why
             log(f"{LABELS[m]}: skipped: {why}")
     todo = [(m, mode, s) for m, mode in jobs if m not in skipped for s in seqs]
-    weight = {"amcl": 1.0, "gmcl": 4.0, "gbl": 3.0, "gmcl+gbl": 6.0}
+    # Relative cost per seed and simulated second (measured), for the ETA.
+    weight = {"amcl": 1.0, "gmcl": 1.4, "gbl": 5.0, "gmcl+gbl": 6.5}
     total = sum(weight[m] * runner.num_seeds(m) * seqs[s].duration for m, _, s in todo)
     show = (sys.stderr.isatty() if progress is None else progress) and rank0
     from tqdm import tqdm

@@ -388,12 +388,8 @@ def dump_yaml(data: dict) -> str:
     return yaml.safe_dump(_plain(data), sort_keys=False, default_flow_style=None, width=100)
 
 
-def save_sequence(seq: Sequence, path: str | os.PathLike) -> Path:
-    """Write ``seq`` into the directory ``path`` (created if needed; see the module
-    docstring).  Existing files of the same names are replaced atomically; ``meta.yaml``
-    comes last, so a directory with a ``meta.yaml`` is complete.  Returns ``path``."""
-    if not isinstance(seq, Sequence):
-        raise ParameterError(f"save_sequence: expected a Sequence, got {type(seq).__name__}")
+def make_sequence_dir(path: str | os.PathLike) -> Path:
+    """``path`` as a directory (created with its parents), or a one-line error."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ParameterError(f"{path}: exists and is not a directory")
@@ -402,6 +398,16 @@ def save_sequence(seq: Sequence, path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise ParameterError(f"{path}: cannot create the sequence directory "
                              f"({exc.strerror or exc})") from None
+    return path
+
+
+def save_sequence(seq: Sequence, path: str | os.PathLike) -> Path:
+    """Write ``seq`` into the directory ``path`` (created if needed; see the module
+    docstring).  Existing files of the same names are replaced atomically; ``meta.yaml``
+    comes last, so a directory with a ``meta.yaml`` is complete.  Returns ``path``."""
+    if not isinstance(seq, Sequence):
+        raise ParameterError(f"save_sequence: expected a Sequence, got {type(seq).__name__}")
+    path = make_sequence_dir(path)
     write_npz(path / SCANS_FILE, {"stamps": seq.scan_stamps, "ranges": seq.ranges})
     write_text_atomic(path / ODOMETRY_FILE, format_tum(seq.odom_stamps, seq.odom_poses))
     files = [SCANS_FILE, ODOMETRY_FILE]

@@ -41,7 +41,7 @@ from .agents import AGENT_MODES, AgentPlan, AgentSpec, agent_shapes, plan_agents
 from .motion import Motion, OdometryNoise, RobotRoute, RobotSpec, simulate_motion, \
     synthesize_odometry
 from .scans import DEFAULT_CHUNK, LidarNoise, overlap_map, simulate_scans
-from .sequence import Sequence, save_sequence, write_npz
+from .sequence import Sequence, make_sequence_dir, save_sequence, write_npz
 from .world import WORLDS, World, WorldConfig, make_world, overlap_mask, world_summary
 
 # name, world, with humans
@@ -329,13 +329,7 @@ def save_simulation(result: SimResult, path: str | os.PathLike, name: str | None
     meta = dict(seq.metadata)
     meta["files"] = extra
     seq = seq.replace(metadata=meta, name=name or seq.name)
-    if path.exists() and not path.is_dir():
-        raise ParameterError(f"{path}: exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot create the sequence directory "
-                             f"({exc.strerror or exc})") from None
+    make_sequence_dir(path)
     save_map(result.world.bim, path / "map.yaml")
     save_map(result.world.lidar, path / "world.yaml")
     save_map(result.world.solid, path / "world_solid.yaml")

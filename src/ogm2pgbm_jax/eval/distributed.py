@@ -82,10 +82,10 @@ def _shard_map():
 def _sharded_program(kernel, global_init: bool, mesh: jax.sharding.Mesh):
     from jax.sharding import PartitionSpec as P
 
-    from ..filters.runner import _run_impl
+    from ..filters.runner import run_program
 
     def body(key_data, *args):
-        return _run_impl(kernel, global_init, jax.random.wrap_key_data(key_data), *args)
+        return run_program(kernel, global_init, jax.random.wrap_key_data(key_data), *args)
 
     smap = _shard_map()
     import inspect

@@ -181,9 +181,25 @@ class RunResult:
                 "global_localization": self.global_localization, **out}
 
 
-def _run_impl(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: FilterMap,
-              params: FilterParams, odom: jax.Array, used: jax.Array, first_scan: jax.Array,
-              pose0: jax.Array, cov0: jax.Array) -> Info:
+def run_program(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: FilterMap,
+                params: FilterParams, odom: jax.Array, used: jax.Array, first_scan: jax.Array,
+                pose0: jax.Array, cov0: jax.Array) -> Info:
+    """The traceable body of :func:`run_filter_arrays` (for building other programs on it,
+    e.g. the sharded one of :mod:`ogm2pgbm_jax.eval.distributed`).
+
+    Args:
+        kernel: the filter's :class:`~.pf.FilterKernel` (static).
+        global_init: start without a pose (static).
+        keys: (S,) one PRNG key per seed; seed ``s`` splits its key into the init key and
+            one key per scan.
+        fmap, params: the prepared map and the numbers.
+        odom: (T, 3) odometry at the scans; used: (T, B_used) the used beams of every scan;
+            first_scan: (num_beams,) the first full scan (GMCL's SER at a global start).
+        pose0, cov0: (3,), (3, 3) pose-tracking start (ignored when ``global_init``).
+
+    Returns:
+        :class:`~.pf.Info` of (S, T, ...) arrays.
+    """
     _TRACES["run"] += 1
     tables = kernel.tables(fmap, params)
 
@@ -225,7 +241,7 @@ def _run_impl(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: Fi
     return jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), infos)
 
 
-_run_jit = jax.jit(_run_impl, static_argnames=("kernel", "global_init"))
+_run_jit = jax.jit(run_program, static_argnames=("kernel", "global_init"))
 
 
 def run_filter_arrays(

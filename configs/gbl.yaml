@@ -2,24 +2,41 @@
 # Metres, radians unless a name says otherwise.  Use: --gbl-config configs/gbl.yaml
 window: 10              # nodes in the sliding window
 points: 360             # scan points per node (evenly subsampled beams)
-node_distance: 0.10     # motion filter for new nodes
-node_angle_deg: 3.0
+node_distance: 0.20     # motion filter for new nodes (the window spans ~2 m of path)
+node_angle_deg: 6.0
 sigma_p: 0.2            # scan residual (1 - p) / sigma_p on the PGBM's probability
-loss: huber             # l2, huber, cauchy, geman_mcclure
+sigma_d: 0.05           # ... or d / sigma_d on the distance field (mode distance)
+loss: huber             # l2, huber, cauchy, geman_mcclure (on the scan residuals)
 loss_scale: 1.0
-odom_sigma_xy: [0.02, 0.10]     # a + b * distance
-odom_sigma_yaw: [0.01, 0.10]    # a + b * |turn|
+robust_odometry: false  # the robust loss also on the odometry / prior factors
+odom_sigma_xy: [0.005, 0.03]    # a + b * distance (wheel odometry is good over a window)
+odom_sigma_yaw: [0.002, 0.03]   # a + b * |turn|
 prior_sigma: [0.05, 0.05, 0.02] # on the oldest node, carried over
 lm_iterations: 8
+lm_tol: 1.0e-6
 init_sigma: [0.3, 0.3, 0.2]     # prior on the first node (the start's uncertainty)
 init_search_xy: 0.45            # wide correlative search at the start / hand-off
 init_search_yaw_deg: 15.0
+covariance: true        # Laplace covariance of the newest node
+local_map: true         # the window's older scans as a local map (clutter the BIM lacks)
+local_map_cells: 256
+local_map_blur: 1.0
+local_map_min_nodes: 3  # a cell enters when this many window nodes saw it (not people walking by)
+local_map_p: 0.6        # below the map's walls: where the prior map explains a point it wins
 csm: true               # correlative refinement of each new node's prediction
 csm_xy: 0.15
 csm_xy_step: 0.05
 csm_yaw_deg: 4.0
 csm_yaw_step_deg: 1.0
-local_map: false       # the window's older scans as a local map (configs/gbl_clutter.yaml)
+csm_points: 120
+csm_refine: true
 relocalize: true        # failure detection and global search
 fail_ratio: 0.7
 fail_nodes: 3
+score_memory: 0.9
+reloc_xy: 0.3
+reloc_yaw_deg: 10.0
+reloc_points: 90
+reloc_top: 32
+handoff_check: 1.5      # gmcl+gbl: start at the global search's pose when it scores 1.5x better
+reloc_check: 1.3        # a lost start jumps to the global pose only when it scores 1.3x better

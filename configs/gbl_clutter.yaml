@@ -1,9 +1,12 @@
 # Graph-based localizer for buildings that no longer match their BIM (furniture, clutter,
-# moved walls: the simulator's reality / disaster worlds): configs/gbl.yaml's defaults plus the
-# local map of the window's own scans.  Measured on the six office sequences (30 starts):
-# reality 4.3 / 4.5 cm, disaster without humans 8.3 cm median; in disaster with humans and on
-# the built-in office drive it can lose track (see the issue 7 report), so it is off by default.
+# moved walls, people: the simulator's reality / disaster worlds).  Since issue 7 the defaults
+# (configs/gbl.yaml) already carry the local map, the tight odometry model and 0.2 m nodes
+# that these worlds need; this file spells out the clutter-relevant ones for reference.
+# Measured (30 starts, 120 s, paper's office): reality 3.48 / 3.51 cm, disaster 2.45 / 2.54 cm.
 local_map: true
 local_map_cells: 256
 local_map_blur: 1.0
-local_map_p: 0.9
+local_map_p: 0.6
+node_distance: 0.20
+odom_sigma_xy: [0.005, 0.03]
+odom_sigma_yaw: [0.002, 0.03]

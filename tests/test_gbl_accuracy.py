@@ -69,9 +69,9 @@ def after_convergence_errors(res):
 def test_gbl_meets_the_targets_and_beats_amcl(office, name):
     grid, pgbm = office
     seq = sequence(grid, name)
-    # Where the building no longer matches its BIM the local map helps (configs/gbl_clutter.yaml).
-    cfg = None if WORLD[name] == "empty" else ROOT / "configs" / "gbl_clutter.yaml"
-    res = gbl.run_gbl(jax.random.key(0), pgbm, seq, num_starts=30, grid=grid, config=cfg)
+    # One default config for every world (the local map of the window's scans, the tight
+    # odometry model and 0.2 m nodes carry the cluttered and crowded ones).
+    res = gbl.run_gbl(jax.random.key(0), pgbm, seq, num_starts=30, grid=grid)
     s = res.metrics()["summary"]
     t_max, r_max = TARGETS[WORLD[name]]
     assert s["num_failed"] == 0
@@ -115,3 +115,24 @@ def test_kidnapped_robot_is_relocalized_within_10_s(office, name):
         back = np.flatnonzero((t >= 0) & (e[i] < 0.3))
         assert len(back) and t[back[0]] <= 10.0                        # within 10 s
         assert e[i, back[0]:].max() < 0.5                              # and tracked after
+
+
+@pytest.mark.parametrize("name", [n for n, _, _ in sim.SUITE])
+def test_gbl_meets_the_targets_on_the_builtin_building_too(name):
+    # The same defaults on the package's built-in synthetic building (what ``reproduce``
+    # runs): its sequences are read from OGM2PGBM_GBL_BUILTIN_SEQS=DIR (DIR/<name>/, as
+    # ``reproduce`` writes them; DIR/../map.pgbm is used when present).
+    root = os.environ.get("OGM2PGBM_GBL_BUILTIN_SEQS")
+    if not root or not (Path(root) / name / "meta.yaml").is_file():
+        pytest.skip("set OGM2PGBM_GBL_BUILTIN_SEQS to the built-in building's sequences")
+    seq = sim.load_sequence(Path(root) / name)
+    grid = og.load_map(Path(root) / name / "map.yaml")
+    pg_path = Path(root).parent / "map.pgbm"
+    pgbm = og.load_pgbm(pg_path) if pg_path.is_file() else og.ogm_to_pgbm(grid)
+    res = gbl.run_gbl(jax.random.key(0), pgbm, seq, num_starts=30, grid=grid)
+    s = res.metrics()["summary"]
+    t_max, r_max = TARGETS[WORLD[name]]
+    assert s["num_failed"] == 0
+    assert s["trans_rmse_m"]["median"] <= t_max
+    assert s["rot_rmse_deg"]["median"] <= r_max
+    assert max(e.max() for e in after_convergence_errors(res)) <= 0.5   # no divergence

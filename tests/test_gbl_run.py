@@ -176,3 +176,80 @@ def test_bad_run_arguments_are_errors(office):
         run_gbl(jax.random.key(0), grid, seq, config=CFG)
     with pytest.raises(ParameterError, match="handoff_cov"):
         run_gmcl_gbl(jax.random.key(0), pgbm, grid, seq, handoff_cov=0.0)
+
+
+def test_config_file_spells_out_every_default():
+    from conftest import ROOT
+
+    path = ROOT / "configs" / "gbl.yaml"
+    assert load_config(path) == GBLConfig()
+    import yaml
+
+    assert set(yaml.safe_load(path.read_text())) == set(GBLConfig.__dataclass_fields__)
+
+
+def test_padding_nodes_leave_the_track_alone_and_lengths_share_one_program(office):
+    # The tracker pads the node count up to a bucket with inactive nodes: the real nodes'
+    # estimates must be those of the unpadded run, and the padding's outputs zeros.
+    from ogm2pgbm_jax.gbl import make_batch_tracker, probability_field
+    from ogm2pgbm_jax.gbl import run as gbl_run
+
+    grid, pgbm, seq = office
+    cfg = dataclasses.replace(CFG, covariance=False)
+    arrays, pts, valid, sched = gbl_run._prepare(pgbm, seq, cfg, grid, False)
+    track = make_batch_tracker(probability_field(pgbm), cfg)
+    starts = jax.numpy.asarray(np.tile(arrays.ground_truth[0], (2, 1)) + [[0, 0, 0], [0.2, -0.1, 0.1]],
+                               jax.numpy.float32)
+    odom = np.asarray(arrays.odom)
+    n = len(sched)
+    est, _, info = track(starts, pts[sched], valid[sched], jax.numpy.asarray(odom[sched], jax.numpy.float32))
+    npts, nvalid, nodom, active = gbl_run._node_inputs(pts, valid, odom, sched)
+    assert npts.shape[0] % gbl_run.NODE_BUCKET == 0 and npts.shape[0] > n
+    est_p, _, info_p = track(starts, npts, nvalid, nodom, active=active)
+    assert not np.asarray(est_p)[:, n:].any() and not np.asarray(info_p.score)[:, n:].any()
+    # How much padding, and what it holds, does not matter: the same bits with 3 padding
+    # nodes of other content (the compiled step is the same).
+    m = n + 3
+    junk = np.r_[sched, np.zeros(3, sched.dtype)]
+    est_q, _, info_q = track(starts, pts[junk], valid[junk],
+                             jax.numpy.asarray(odom[junk], jax.numpy.float32),
+                             active=np.arange(m) < n)
+    np.testing.assert_array_equal(np.asarray(est_q)[:, :n], np.asarray(est_p)[:, :n])
+    np.testing.assert_array_equal(np.asarray(info_q.score)[:, :n], np.asarray(info_p.score)[:, :n])
+    # Against the unpadded program (compiled without the skip branch, so float rounding
+    # differs and a near-tie of the correlative search may go the other way): the same track.
+    assert np.abs(np.asarray(est_p)[:, :n, :2] - np.asarray(est)[:, :, :2]).max() < 0.05
+    np.testing.assert_array_equal(np.asarray(info_p.relocalized)[:, :n], np.asarray(info.relocalized))
+    # Two sequences of different lengths (node counts in one bucket): one compiled program.
+    gbl_run._CACHE.clear()
+    cut = seq.scan_stamps <= seq.scan_stamps[150]
+    short = dataclasses.replace(seq, scan_stamps=seq.scan_stamps[cut], ranges=seq.ranges[cut])
+    a = run_gbl(jax.random.key(0), pgbm, seq, num_starts=2, config=cfg, grid=grid)
+    b = run_gbl(jax.random.key(0), pgbm, short, num_starts=2, config=cfg, grid=grid)
+    assert len(b.stamps) < len(a.stamps)
+    assert gbl_run._tracker(pgbm, cfg, "probability", grid)._cache_size() == 1
+
+
+def test_a_confident_but_wrong_hand_off_is_corrected_by_the_global_check(office):
+    # A GMCL that is sure of a pose turned by 90 degrees (beyond the wide start search): with
+    # the hand-off check the GBL starts where the scan fits the map, without it the wrong way.
+    import types
+
+    from ogm2pgbm_jax.filters.runner import sequence_arrays
+
+    grid, pgbm, seq = office
+    gt = np.asarray(sequence_arrays(seq).ground_truth)
+    t = len(gt)
+    wrong = gt + np.array([0.0, 0.0, np.pi / 2])
+    fake = types.SimpleNamespace(poses=wrong[None],
+                                 covariances=np.tile(np.eye(3) * 1e-3, (1, t, 1, 1)))
+    out = {}
+    for check in (0.0, 1.5):
+        cfg = dataclasses.replace(CFG, handoff_check=check)
+        res = run_gmcl_gbl(jax.random.key(0), pgbm, grid, seq, num_seeds=1, config=cfg,
+                           gmcl_result=fake)
+        assert res.info.handoff_index[0] == 0
+        e, yaw = errors(res)
+        out[check] = (e[0, :20], yaw[0, :20])
+    assert out[0.0][1].min() > 1.0                                   # trusted: the wrong way
+    assert out[1.5][0].max() < 0.3 and out[1.5][1].max() < 0.1       # checked: the truth

@@ -20,7 +20,9 @@ Both return a :class:`~ogm2pgbm_jax.filters.RunResult` (numpy arrays, starts / s
 whose ``info`` is a :class:`GBLRunInfo`.  The tracker only touches the scans that become
 nodes (:func:`~.tracker.node_schedule`, the same for every start since it reads the
 odometry only); between nodes the pose is the last node's estimate moved by the odometry,
-and the covariance is the node's.
+and the covariance is the node's.  The node count is padded up to a multiple of
+:data:`NODE_BUCKET` (inactive nodes), so sequences of similar length share one compiled
+tracker.
 """
 
 from __future__ import annotations
@@ -69,6 +71,40 @@ class GBLRunInfo(NamedTuple):
 
 
 _CACHE: dict[Any, Any] = {}
+
+#: Node counts are padded up to a multiple of this (inactive nodes at the end), so the
+#: sequences of a suite share one compiled tracker instead of compiling one per length.
+NODE_BUCKET = 256
+
+
+def _bucket(n: int) -> int:
+    return max(NODE_BUCKET, -(-int(n) // NODE_BUCKET) * NODE_BUCKET)
+
+
+def _node_inputs(pts, valid, odom, sched):
+    """The tracker's inputs at the node scans, padded to :func:`_bucket` nodes by repeating
+    the last node, and the (M,) mask of the real ones."""
+    n = len(sched)
+    m = _bucket(n)
+    idx = np.r_[sched, np.full(m - n, sched[-1], sched.dtype)]
+    active = np.arange(m) < n
+    return (jnp.asarray(pts[idx]), jnp.asarray(valid[idx]),
+            jnp.asarray(np.asarray(odom)[idx], jnp.float32), jnp.asarray(active))
+
+
+def _pad_nodes(a, m: int, fill=None):
+    """(S, N, ...) -> (S, M, ...): repeat the last node (or ``fill``)."""
+    a = np.asarray(a)
+    n = a.shape[1]
+    if m == n:
+        return a
+    tail = np.repeat(a[:, -1:], m - n, axis=1) if fill is None else \
+        np.full((a.shape[0], m - n) + a.shape[2:], fill, a.dtype)
+    return np.concatenate([a, tail], axis=1)
+
+
+def _trim(out, n: int):
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[:, :n], out)
 
 
 def _tracker(pgbm: Any, cfg: GBLConfig, mode: str, grid: Any):
@@ -258,9 +294,9 @@ def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
         raise ParameterError(f"initial_pose must be three finite numbers, got {initial_pose!r}")
     starts = perturbed_starts(key, p0, num_starts, perturbation)
     track = _tracker(pgbm, cfg, mode, grid)
-    est, cov, binfo = track(jnp.asarray(starts, jnp.float32), jnp.asarray(pts[sched]),
-                            jnp.asarray(valid[sched]), jnp.asarray(seq.odom[sched], jnp.float32))
-    est, cov, binfo = jax.tree_util.tree_map(np.asarray, jax.block_until_ready((est, cov, binfo)))
+    npts, nvalid, nodom, active = _node_inputs(pts, valid, seq.odom, sched)
+    out = track(jnp.asarray(starts, jnp.float32), npts, nvalid, nodom, active=active)
+    est, cov, binfo = _trim(jax.block_until_ready(out), len(sched))
     idx, poses, covs = _expand(seq, sched, est, cov)
     score, on = _on_nodes(binfo.score, idx, sched, np.nan)
     cost, _ = _on_nodes(binfo.cost, idx, sched, np.nan)
@@ -350,11 +386,13 @@ def run_gmcl_gbl(key: jax.Array, pgbm: Any, grid: Any, sequence: Any, *, num_see
             j = sched[hn[i]]
             override[i, hn[i]] = se2.compose(g.poses[i, h[i]], se2.between(seq.odom[h[i]], seq.odom[j]))
     track = _tracker(pgbm, cfg, mode, grid)
-    est, cov, binfo = track(jnp.asarray(override[:, 0], jnp.float32), jnp.asarray(pts[sched]),
-                            jnp.asarray(valid[sched]), jnp.asarray(seq.odom[sched], jnp.float32),
-                            jnp.asarray(override, jnp.float32), jnp.asarray(hold),
-                            jnp.asarray(wide))
-    est, cov, binfo = jax.tree_util.tree_map(np.asarray, jax.block_until_ready((est, cov, binfo)))
+    npts, nvalid, nodom, active = _node_inputs(pts, valid, seq.odom, sched)
+    m = npts.shape[0]
+    out = track(jnp.asarray(override[:, 0], jnp.float32), npts, nvalid, nodom,
+                jnp.asarray(_pad_nodes(override, m), jnp.float32),
+                jnp.asarray(_pad_nodes(hold, m, False)), jnp.asarray(_pad_nodes(wide, m, False)),
+                active=active)
+    est, cov, binfo = _trim(jax.block_until_ready(out), n_nodes)
     idx, poses, covs = _expand(seq, sched, est, cov)
     start_scan = np.where(hn < n_nodes, sched[np.minimum(hn, n_nodes - 1)], t)   # (S,)
     tracking = np.arange(t)[None] >= start_scan[:, None]

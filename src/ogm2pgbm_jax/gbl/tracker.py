@@ -15,14 +15,21 @@ Levenberg-Marquardt (:func:`~ogm2pgbm_jax.gbl.lm.levenberg_marquardt`) solves th
 * a **prior** on the oldest node, carried over from its estimate when the node before it left
   the window.
 
+The robust loss (``loss``, ``loss_scale``) acts on the scan residuals only: points on clutter
+or people the map lacks are down-weighted, while the odometry and prior factors stay
+quadratic (``robust_odometry`` puts them under the loss too, as before).
+
 When the score of ``fail_nodes`` consecutive nodes stays below ``fail_ratio`` times the
 typical score (an exponential average over good nodes), the tracker is lost: a **global
 search** scores poses on a grid over the whole free space (coarse, on a strongly max-filtered
-map), refines the best ones with the correlative matcher, and restarts the window there.
+map), refines the best ones with the correlative matcher, and restarts the window there --
+in the batched tracker only when that pose scores ``reloc_check`` times better than the
+tracked one (people in view also lower the score; a look-alike place must not win then).
 
 **Local map** (``local_map``, batched tracker): the window's older scans, at their current
 estimates, are rolled along as a small probability grid around the newest node (a Gaussian
-bump per hit); the newest node's points (in the correlative search and in LM) score on
+bump per cell that at least ``local_map_min_nodes`` nodes hit, so people walking along do not
+enter it); the newest node's points (in the correlative search and in LM) score on
 whichever of the prior map and the local map explains them better, so furniture and clutter
 that the BIM lacks help instead of hurt.
 
@@ -59,14 +66,21 @@ class GBLConfig:
 
     window: int = 10
     points: int = 360                 # scan points per node (evenly subsampled beams)
-    node_distance: float = 0.10       # motion filter for new nodes
-    node_angle_deg: float = 3.0
+    # Motion filter for new nodes.  0.2 m: the 10-node window spans ~2 m of path, enough
+    # context to ride through clutter and people (0.1 m: 1 m, which drifts in disaster), and
+    # half the nodes per second.
+    node_distance: float = 0.20
+    node_angle_deg: float = 6.0
     sigma_p: float = 0.2              # scan residual scale on the probability field
     sigma_d: float = 0.05             # ... or on the distance field (m)
     loss: str = "huber"
     loss_scale: float = 1.0           # on whitened residuals
-    odom_sigma_xy: tuple[float, float] = (0.02, 0.10)    # a + b * distance
-    odom_sigma_yaw: tuple[float, float] = (0.01, 0.10)   # a + b * |turn| (rad)
+    robust_odometry: bool = False     # the robust loss also on the odometry / prior factors
+    # Odometry factors: a + b * distance (m), a + b * |turn| (rad).  Wheel odometry is good
+    # over a window (the simulator's: ~1 % of the distance, ~0.2 deg per metre); a loose model
+    # (0.02 + 0.10 d) lets the scans of clutter bend the window and the track drift away.
+    odom_sigma_xy: tuple[float, float] = (0.005, 0.03)
+    odom_sigma_yaw: tuple[float, float] = (0.002, 0.03)
     prior_sigma: tuple[float, float, float] = (0.05, 0.05, 0.02)
     lm_iterations: int = 8
     lm_tol: float = 1e-6              # LM stops when the relative cost change is below this
@@ -76,13 +90,15 @@ class GBLConfig:
     covariance: bool = True           # batched tracker: Laplace covariance of the newest node
     # Local map (batched tracker, probability mode): the window's older scans, rolled along
     # as a small probability grid around the newest node, also explain its points (and its
-    # correlative search), so furniture the BIM lacks helps instead of hurting.  Off by
-    # default: it can also let the window slide and trip a false relocalization (see
-    # configs/gbl_clutter.yaml, which turns it on for cluttered buildings).
-    local_map: bool = False
+    # correlative search), so furniture the BIM lacks helps instead of hurting.  Without it
+    # the correlative matcher snaps onto clutter (the cause of the divergences in the
+    # disaster worlds); with the tight odometry model above it no longer lets the window slide.
+    local_map: bool = True
     local_map_cells: int = 256        # grid side (cells of the PGBM's resolution)
     local_map_blur: float = 1.0       # Gaussian bump per hit (cells)
-    local_map_p: float = 0.9          # probability of a hit cell
+    local_map_min_nodes: int = 3      # a cell enters when this many window nodes hit it
+    local_map_p: float = 0.6          # probability of a hit cell (below the map's walls:
+                                      # where the prior map explains a point it wins)
     csm: bool = True
     csm_xy: float = 0.15              # half-width of the correlative search window
     csm_xy_step: float = 0.05
@@ -99,6 +115,12 @@ class GBLConfig:
     reloc_yaw_deg: float = 10.0
     reloc_points: int = 90
     reloc_top: int = 32               # coarse candidates refined by the correlative matcher
+    # A handed-off start (run_gmcl_gbl) begins at the global search's best pose instead when
+    # that scores this many times better than the handed-off pose (0: trust the hand-off).
+    handoff_check: float = 1.5
+    # A lost start moves to the global search's pose only when that scores this many times
+    # better than its tracked pose (1.0: whenever it is better; 0: always, as before).
+    reloc_check: float = 1.3
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -389,8 +411,17 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
             g = gb.reshape(-1) + (Jo * wo[:, None]).T @ r[K * p:]
             return H, g
 
+        # The robust loss is for the scan points (clutter, people); the odometry and prior
+        # factors stay quadratic unless ``robust_odometry`` (a huge scale keeps r^2 / 2).
+        n_scan = K * win_pts.shape[1]
+        n_other = other_part(win_pose.reshape(-1)).shape[0]
+        if cfg.robust_odometry:
+            scale = jnp.float32(cfg.loss_scale)
+        else:
+            scale = jnp.concatenate([jnp.full(n_scan, cfg.loss_scale, jnp.float32),
+                                     jnp.full(n_other, 1e6, jnp.float32)])
         out = levenberg_marquardt(residuals, win_pose.reshape(-1), loss=cfg.loss,
-                                  scale=cfg.loss_scale, max_iterations=cfg.lm_iterations,
+                                  scale=scale, max_iterations=cfg.lm_iterations,
                                   tol=cfg.lm_tol, normal_equations=normal_equations,
                                   return_hessian=want_cov)
         if not want_cov:
@@ -411,14 +442,19 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
         """A probability grid of ``L x L`` cells around ``center`` from the hits of the
         window's older nodes (``poses`` (K, 3), ``pts`` (K, P, 2), ``use`` (K, P)): each hit
         adds a Gaussian bump of ``local_map_blur`` cells, capped at ``local_map_p``."""
-        xy = _move(poses, pts).reshape(-1, 2)
-        ok = use.reshape(-1)
+        xy = _move(poses, pts)                                                # (K, P, 2)
         o = jnp.floor((center[:2] - 0.5 * L * lres - field.origin[:2]) / lres) * lres + field.origin[:2]
         ij = jnp.floor((xy - o) / lres).astype(jnp.int32)
-        inside = ok & (ij >= 0).all(-1) & (ij < L).all(-1)
-        flat = jnp.where(inside, ij[:, 1] * L + ij[:, 0], L * L)
-        hits = jnp.zeros(L * L + 1, jnp.float32).at[flat].add(1.0)[:-1].reshape(L, L)
-        hits = jnp.minimum(hits, 1.0)
+        inside = use & (ij >= 0).all(-1) & (ij < L).all(-1)
+        flat = jnp.sort(jnp.where(inside, ij[..., 1] * L + ij[..., 0], L * L), axis=-1)
+        # Each node counts once per cell (its first point there), so a cell's count is the
+        # number of window nodes that saw it: static clutter is seen by many, a person
+        # walking along leaves a streak of cells seen by one or two -- kept out, or the
+        # window would slide with them.
+        first = jnp.concatenate([jnp.ones_like(flat[:, :1], bool), flat[:, 1:] != flat[:, :-1]], 1)
+        count = jnp.zeros(L * L + 1, jnp.float32).at[flat.reshape(-1)].add(
+            first.reshape(-1).astype(jnp.float32))[:-1].reshape(L, L)
+        hits = (count >= cfg.local_map_min_nodes).astype(jnp.float32)
         pad = jnp.pad(hits, 2)
         g = sum(taps[k] * pad[k:k + L, :] for k in range(5))
         g = sum(taps[k] * g[:, k:k + L] for k in range(5))
@@ -540,7 +576,8 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
     is lost" (its result depends on the scan only), so batched tracking keeps
     relocalization at no cost while every start tracks.  Covariances (with
     ``cfg.covariance``) are the Laplace approximation of the newest node's marginal in the
-    window; zeros otherwise.
+    window; zeros otherwise.  A restart from ``override`` with ``wide`` (a hand-off) is
+    checked against the global search on that scan (``cfg.handoff_check``).
     """
     parts = _build(field, cfg, mode)
     K = parts.K
@@ -595,13 +632,35 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
                      for a, b in zip(old, new))
 
     def step(carry, inp):
+        if inp[-1] is None:
+            return real_step(carry, inp[:-1])
+        # Padding (``active`` False): the state passes through untouched, so sequences whose
+        # node counts round up to the same bucket share one compiled program.
+        return jax.lax.cond(inp[-1], real_step, skip_step, carry, inp[:-1])
+
+    def skip_step(carry, inp):
+        s = carry[0][0].shape[0]
+        z = jnp.zeros(s, jnp.float32)
+        return carry, (jnp.zeros((s, 3), jnp.float32), jnp.zeros((s, 3, 3), jnp.float32),
+                       BatchInfo(z, z, jnp.zeros(s, jnp.int32), jnp.zeros(s, bool)))
+
+    def real_step(carry, inp):
         states, shared = carry
         pts, valid, odom, over, hold, wide = inp
         inp = (pts, valid, odom)
         wpts, wv, wo, last_odom = shared
         if over is not None:
             def widen(o):
-                return jax.vmap(lambda q: parts.wide_correlative(q, pts, valid))(o)
+                o = jax.vmap(lambda q: parts.wide_correlative(q, pts, valid))(o)
+                if cfg.handoff_check <= 0:
+                    return o
+                # A hand-off pose is checked against the global search on its scan: a global
+                # filter can be confident in a look-alike place; when the best pose over the
+                # whole map scores ``handoff_check`` times better, the start begins there.
+                g = parts.global_search(pts, valid)
+                sg = parts.score(field, g, pts, valid)
+                so = jax.vmap(lambda q: parts.score(field, q, pts, valid))(o)
+                return jnp.where((sg > cfg.handoff_check * so)[:, None], g[None], o)
 
             o = jax.lax.cond(wide.any(), widen, lambda o: o, over)
             o = jnp.where(wide[:, None], o, over)
@@ -616,25 +675,33 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             lost = states[6] >= cfg.fail_nodes
 
             def reset(args):
-                states, est, sc = args
+                states, est, sc, _ = args
                 pose = parts.global_search(pts, valid)
                 sc2 = parts.score(field, pose, pts, valid)
+                # The global pose is taken only where it explains the scan clearly better than
+                # the tracked one: a drop of the score by people or clutter in view is no
+                # reason to jump to a look-alike place (the tracked pose then stays, and the
+                # failure count starts over).
+                accept = lost & (sc2 > cfg.reloc_check * sc)
                 new_st = (jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
                           prior_sigma, pose, sc2, jnp.int32(0))
-                pick = lambda a, b: jnp.where(lost.reshape((-1,) + (1,) * (a.ndim - 1)),
+                pick = lambda a, b: jnp.where(accept.reshape((-1,) + (1,) * (a.ndim - 1)),
                                               b[None] if b.ndim < a.ndim else b, a)
                 states = tuple(pick(a, b) for a, b in zip(states, new_st))
-                return states, pick(est, pose), jnp.where(lost, sc2, sc)
+                states = states[:6] + (jnp.where(lost, 0, states[6]).astype(jnp.int32),)
+                return states, pick(est, pose), jnp.where(accept, sc2, sc), accept
 
-            states, est, sc = jax.lax.cond(lost.any(), reset, lambda a: a, (states, est, sc))
-            reloc = lost
+            states, est, sc, reloc = jax.lax.cond(
+                lost.any(), reset, lambda a: a, (states, est, sc, jnp.zeros_like(lost)))
         return (states, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
 
     @jax.jit
-    def track(init_poses, points, valid, odom, override=None, hold=None, wide=None):
+    def track(init_poses, points, valid, odom, override=None, hold=None, wide=None,
+              active=None):
         """``override`` (S, N, 3), ``hold`` (S, N), ``wide`` (S, N) (all or none): where
         ``hold``, the start restarts at that node from ``override`` (after the wide search
-        where ``wide``), as in the GMCL hand-off."""
+        where ``wide``), as in the GMCL hand-off.  ``active`` (N,) bool: False marks padding
+        nodes (at the end), which leave the state alone (their outputs are zeros)."""
         s = init_poses.shape[0]
         p = points.shape[1]
         init_poses = jnp.asarray(init_poses, jnp.float32)
@@ -645,11 +712,13 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
                   jnp.zeros(s, jnp.int32))
         shared = (jnp.zeros((K, p, 2), jnp.float32), jnp.zeros((K, p), bool),
                   jnp.tile(odom[0], (K, 1)), odom[0])
+        act = None if active is None else jnp.asarray(active, bool)
         if override is None:
-            xs = (points, valid, odom, None, None, None)
+            xs = (points, valid, odom, None, None, None, act)
         else:
             sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
-            xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide))
+            xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide),
+                  act)
         _, (est, cov, info) = jax.lax.scan(step, (states, shared), xs)
         sw = lambda a: jnp.swapaxes(a, 0, 1)
         return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)

@@ -1,9 +1,10 @@
 """Run a filter over a whole sequence for many seeds in one jitted call.
 
 ``run_filter(key, filter, grid, sequence, num_seeds=30)`` compiles one program per filter
-kernel and array shapes: a ``lax.scan`` over the scans whose body updates the seeds one
-after the other (``lax.map``, so that a seed's numbers never depend on its batch), each
-over only the chunks of particles it has active (KLD sampling).  Which scans update the filter depends on the odometry only (nav2's
+kernel and array shapes: a ``lax.scan`` over the scans whose body updates the seeds in
+groups of :data:`SEED_GROUP` (``vmap`` within a group, the groups one after the other, so
+that a seed's numbers never depend on its batch), over only the chunks of particles the
+group has active (KLD sampling).  Which scans update the filter depends on the odometry only (nav2's
 ``update_min_d`` / ``update_min_a`` gate and GMCL's jump guard), the same for every seed, so
 the schedule is computed first and each scan takes one of three branches with an
 unbatched ``lax.switch``: follow the odometry (cheap), drop a jumped motion, or update.
@@ -44,6 +45,13 @@ from .config import FilterParams
 from .pf import Filter, FilterKernel, FilterMap, Info
 
 _TRACES = {"run": 0}
+#: Seeds vectorized together (``vmap``); the groups run one after the other.  A fixed group
+#: size keeps every seed's program the same whatever the number of seeds: XLA tiles a
+#: reduction over (seeds, particles) by its shape, so with one vmap over all seeds a seed's
+#: numbers would change in the last bits with the batch (and the chaotic filter turns bits
+#: into centimetres).  With groups, the batch, the sharding over devices and which seeds a
+#: cache already holds never change a seed's numbers.
+SEED_GROUP = 5
 
 
 def trace_count() -> int:
@@ -212,33 +220,50 @@ def run_program(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: 
 
     _, mode = jax.lax.scan(gate_step, (jnp.zeros(3, jnp.float32), jnp.asarray(False)), odom)
 
+    num_seeds = keys.shape[0]
+    g = SEED_GROUP
+    padded = -(-num_seeds // g) * g
+    # Padding runs repeat the last seed's key; their results are dropped.
+    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], padded - num_seeds, axis=0)])
     num_steps = odom.shape[0]
-    split = jax.vmap(lambda k: jax.random.split(k, num_steps + 1))(keys)  # (S, T + 1)
+    split = jax.vmap(lambda k: jax.random.split(k, num_steps + 1))(keys)  # (S', T + 1)
     init_keys, step_keys = split[:, 0], jnp.swapaxes(split[:, 1:], 0, 1)
-    # The seeds run one after the other (lax.map), not vectorized (vmap): XLA tiles a
-    # reduction over (seeds, particles) by its shape, so a vmapped seed's numbers would
-    # depend, in the last bits, on how many seeds share its batch or device.  Mapped, each
-    # seed runs the same program whatever the batch, the sharding or the cache hits, and
-    # moves and weighs only the chunks of its own active particles.
+
+    def grouped(fn, *args):
+        """``fn`` vmapped over groups of SEED_GROUP seeds, the groups one after the other."""
+        split_g = lambda a: a.reshape(padded // g, g, *a.shape[1:])  # noqa: E731
+        out = jax.lax.map(lambda xs: jax.vmap(fn)(*xs),
+                          jax.tree_util.tree_map(split_g, args))
+        return jax.tree_util.tree_map(lambda a: a.reshape(padded, *a.shape[2:]), out)
+
     if global_init:
-        states = jax.lax.map(lambda k: kernel.init(k, fmap, params, ranges=first_scan),
-                             init_keys)
+        states = grouped(lambda k: kernel.init(k, fmap, params, ranges=first_scan), init_keys)
     else:
-        states = jax.lax.map(lambda k: kernel.init(k, fmap, params, pose=pose0, cov=cov0),
-                             init_keys)
+        states = grouped(lambda k: kernel.init(k, fmap, params, pose=pose0, cov=cov0),
+                         init_keys)
+
+    def update_group(keys_g, states_g, odom_t, r_t):
+        # Enough particle chunks for the group's largest active set (an unbatched loop);
+        # each seed's numbers are those of its own count (see FilterKernel.update).
+        chunks = jnp.max(jax.vmap(kernel.num_chunks)(states_g.active))
+        return jax.vmap(lambda k, st: kernel.update(k, st, fmap, params, tables, odom_t, r_t,
+                                                    num_chunks=chunks))(keys_g, states_g)
 
     def body(states, x):
         m, odom_t, r_t, keys_t = x
+        split_g = lambda a: a.reshape(padded // g, g, *a.shape[1:])  # noqa: E731
+        merge = lambda a: a.reshape(padded, *a.shape[2:])  # noqa: E731
         branches = [
-            lambda s: jax.lax.map(lambda st: kernel.follow(st, odom_t), s),
-            lambda s: jax.lax.map(lambda st: kernel.drop_motion(st, odom_t), s),
-            lambda s: jax.lax.map(lambda ks: kernel.update(ks[0], ks[1], fmap, params, tables,
-                                                           odom_t, r_t), (keys_t, s)),
+            lambda s: grouped(lambda st: kernel.follow(st, odom_t), s),
+            lambda s: grouped(lambda st: kernel.drop_motion(st, odom_t), s),
+            lambda s: jax.tree_util.tree_map(merge, jax.lax.map(
+                lambda ks: update_group(ks[0], ks[1], odom_t, r_t),
+                jax.tree_util.tree_map(split_g, (keys_t, s)))),
         ]
         return jax.lax.switch(m, branches, states)
 
     _, infos = jax.lax.scan(body, states, (mode, odom, used, step_keys))
-    return jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), infos)
+    return jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1)[:num_seeds], infos)
 
 
 _run_jit = jax.jit(run_program, static_argnames=("kernel", "global_init"))

@@ -65,12 +65,8 @@ def after_convergence_errors(res):
     return [e[i, conv[i]:] for i in range(len(e))]
 
 
-@pytest.mark.parametrize("name", [n for n, _, _ in sim.SUITE])
-def test_gbl_meets_the_targets_and_beats_amcl(office, name):
-    grid, pgbm = office
-    seq = sequence(grid, name)
-    # One default config for every world (the local map of the window's scans, the tight
-    # odometry model and 0.2 m nodes carry the cluttered and crowded ones).
+def gbl_meets_the_targets(pgbm, seq, grid, name):
+    """30 perturbed starts: no failure, the world's median targets, no divergence."""
     res = gbl.run_gbl(jax.random.key(0), pgbm, seq, num_starts=30, grid=grid)
     s = res.metrics()["summary"]
     t_max, r_max = TARGETS[WORLD[name]]
@@ -78,6 +74,16 @@ def test_gbl_meets_the_targets_and_beats_amcl(office, name):
     assert s["trans_rmse_m"]["median"] <= t_max
     assert s["rot_rmse_deg"]["median"] <= r_max
     assert max(e.max() for e in after_convergence_errors(res)) <= 0.5   # no divergence
+    return s
+
+
+@pytest.mark.parametrize("name", [n for n, _, _ in sim.SUITE])
+def test_gbl_meets_the_targets_and_beats_amcl(office, name):
+    grid, pgbm = office
+    seq = sequence(grid, name)
+    # One default config for every world (the local map of the window's scans, the tight
+    # odometry model and 0.2 m nodes carry the cluttered and crowded ones).
+    s = gbl_meets_the_targets(pgbm, seq, grid, name)
     if WORLD[name] != "empty":
         amcl = filters.amcl(ROOT / "configs" / "amcl_paper.yaml")
         a = filters.run_filter(jax.random.key(0), amcl, grid, seq, 30).metrics()["summary"]
@@ -129,10 +135,4 @@ def test_gbl_meets_the_targets_on_the_builtin_building_too(name):
     grid = og.load_map(Path(root) / name / "map.yaml")
     pg_path = Path(root).parent / "map.pgbm"
     pgbm = og.load_pgbm(pg_path) if pg_path.is_file() else og.ogm_to_pgbm(grid)
-    res = gbl.run_gbl(jax.random.key(0), pgbm, seq, num_starts=30, grid=grid)
-    s = res.metrics()["summary"]
-    t_max, r_max = TARGETS[WORLD[name]]
-    assert s["num_failed"] == 0
-    assert s["trans_rmse_m"]["median"] <= t_max
-    assert s["rot_rmse_deg"]["median"] <= r_max
-    assert max(e.max() for e in after_convergence_errors(res)) <= 0.5   # no divergence
+    s = gbl_meets_the_targets(pgbm, seq, grid, name)

@@ -229,11 +229,12 @@ def run_program(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: 
     split = jax.vmap(lambda k: jax.random.split(k, num_steps + 1))(keys)  # (S', T + 1)
     init_keys, step_keys = split[:, 0], jnp.swapaxes(split[:, 1:], 0, 1)
 
-    def grouped(fn, *args):
-        """``fn`` vmapped over groups of SEED_GROUP seeds, the groups one after the other."""
+    def grouped(fn, *args, per_seed=True):
+        """``fn`` over groups of SEED_GROUP seeds, the groups one after the other: ``fn``
+        takes one seed's arguments (vmapped here) or, with ``per_seed=False``, a group's."""
         split_g = lambda a: a.reshape(padded // g, g, *a.shape[1:])  # noqa: E731
-        out = jax.lax.map(lambda xs: jax.vmap(fn)(*xs),
-                          jax.tree_util.tree_map(split_g, args))
+        on_group = jax.vmap(fn) if per_seed else fn
+        out = jax.lax.map(lambda xs: on_group(*xs), jax.tree_util.tree_map(split_g, args))
         return jax.tree_util.tree_map(lambda a: a.reshape(padded, *a.shape[2:]), out)
 
     if global_init:
@@ -251,14 +252,11 @@ def run_program(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: 
 
     def body(states, x):
         m, odom_t, r_t, keys_t = x
-        split_g = lambda a: a.reshape(padded // g, g, *a.shape[1:])  # noqa: E731
-        merge = lambda a: a.reshape(padded, *a.shape[2:])  # noqa: E731
         branches = [
             lambda s: grouped(lambda st: kernel.follow(st, odom_t), s),
             lambda s: grouped(lambda st: kernel.drop_motion(st, odom_t), s),
-            lambda s: jax.tree_util.tree_map(merge, jax.lax.map(
-                lambda ks: update_group(ks[0], ks[1], odom_t, r_t),
-                jax.tree_util.tree_map(split_g, (keys_t, s)))),
+            lambda s: grouped(lambda k, st: update_group(k, st, odom_t, r_t), keys_t, s,
+                              per_seed=False),
         ]
         return jax.lax.switch(m, branches, states)
 

@@ -319,23 +319,10 @@ class _Marcher(NamedTuple):
         _, k, left = jax.lax.while_loop(cond, body, (0, k, ~self.done(rays, k)))
         if not limit:
             return k
-        (idx,) = jnp.nonzero(left.reshape(-1), size=capacity, fill_value=n)
+        idx = _compact(left.reshape(-1), capacity)
         sub_k = k.reshape(-1).at[idx].get(mode="fill", fill_value=0)
         sub_k = self.cascade(rays.take(idx), sub_k, sub_rounds, sub_rounds, shrink, max_rounds)
         return k.reshape(-1).at[idx].set(sub_k, mode="drop").reshape(k.shape)
-
-
-def _sines(yaw: jax.Array, angles: jax.Array):
-    """cos / sin of the pose yaws (P, 1) and the beam angles (1, B), computed once.
-
-    Left alone, XLA fuses the cosines into their per-ray consumers and evaluates them per
-    ray and step; the barrier on one stacked array keeps them per pose / beam.
-    """
-    p = yaw.shape[0]
-    both = jnp.concatenate([yaw, angles])
-    sn, cn = sincos(both)
-    cs = jax.lax.optimization_barrier(jnp.stack([cn, sn]))
-    return cs[0, :p, None], cs[1, :p, None], cs[0, None, p:], cs[1, None, p:]
 
 
 # Steps (phase A, phase B) per round: on all rays, and on each level of stragglers.
@@ -344,6 +331,8 @@ def _sines(yaw: jax.Array, angles: jax.Array):
 # random rays are done after the first round.)
 _ROUNDS = ((6, 2),)
 _SUB_ROUNDS = ((4, 2),)
+# Rays per block of phase 1.
+_BLOCK = 16384
 
 
 def cast_rays(
@@ -394,41 +383,100 @@ def cast_rays(
     h, w = rcm.height, rcm.width
     u, v, yaw = world_to_grid(flat_poses[:, :2], rcm.origin, rcm.resolution, flat_poses[:, 2])
     finite = jnp.isfinite(u) & jnp.isfinite(v) & jnp.isfinite(yaw)
-    u = jnp.where(finite, u, 0.0)[:, None]
-    v = jnp.where(finite, v, 0.0)[:, None]
-    yaw = jnp.where(finite, yaw, 0.0)[:, None]
-    cp, sp, cb, sb = _sines(yaw[:, 0], angles)
-    cu, cv = jnp.floor(u), jnp.floor(v)
-    rays = _Rays(cu + 1.0, cv + 1.0, u - cu, v - cv, cp, sp, cb, sb, jnp.zeros((), jnp.float32))
-    # Where each ray leaves the map rectangle [0, w] x [0, h]; the end stops 1e-3 cells short
-    # of it, so that a ray's last cell is in the map or its frame, never beyond.
-    dx, dy = rays.direction()
-    t_out = jnp.minimum(((dx > 0) * w - u) / dx, ((dy > 0) * h - v) / dy)
+    u, v, yaw = (jnp.where(finite, a, 0.0) for a in (u, v, yaw))
+    (sp, cp), (sb, cb) = sincos(yaw), sincos(angles)
     max_cells = jnp.asarray(max_range, jnp.float32) / rcm.resolution
-    t_end = jnp.where(finite[:, None], jnp.minimum(t_out - 1e-3, max_cells), 0.0)
-    rays = rays._replace(t_end=t_end)
+    num_rays = flat_poses.shape[0] * num_beams
 
-    def entry_distance():
+    def rays_of(r: jax.Array):
+        """The rays of flat indices r (pose r // B, beam r % B) as flat arrays; an index
+        >= num_rays is a ray that is done before it starts."""
+        # r // B without an integer division (which the CPU does one element at a time):
+        # a float32 quotient, corrected by one where it rounded across a multiple of B.
+        pose = jnp.floor((r.astype(jnp.float32) + 0.5) * np.float32(1 / num_beams)).astype(jnp.int32)
+        beam = r - pose * num_beams
+        pose = pose + (beam >= num_beams).astype(jnp.int32) - (beam < 0).astype(jnp.int32)
+        beam = r - pose * num_beams
+
+        def get(a, i):
+            return a.at[i].get(mode="fill", fill_value=0)
+
+        uu, vv, cpp, spp, ok = get(u, pose), get(v, pose), get(cp, pose), get(sp, pose), get(finite, pose)
+        cbb, sbb = get(cb, beam), get(sb, beam)
+        ok = ok & (r < num_rays)
+        one = jnp.ones((), jnp.float32)
+        # Direction as the top-level formula builds it (cos(yaw) cos(beam) - ...); the
+        # marcher's direction() adds the 1e-30.
+        ray = _Rays(0, 0, 0, 0, cpp, spp, cbb, sbb, 0)
+        dx, dy = ray.direction()
+        cu, cv = jnp.floor(uu), jnp.floor(vv)
+        # Where each ray leaves the map rectangle [0, w] x [0, h]; the end stops 1e-3 cells
+        # short of it, so that a ray's last cell is in the map or its frame, never beyond.
+        t_out = jnp.minimum(((dx > 0) * w - uu) / dx, ((dy > 0) * h - vv) / dy)
+        t_end = jnp.where(ok, jnp.minimum(t_out - 1e-3, max_cells), 0.0)
+        rays = _Rays(cu + 1.0, cv + 1.0, uu - cu, vv - cv, dx - 1e-30, dy - 1e-30, one, 0 * one, t_end)
         # Rays from poses outside the map start where they enter it (or past their end).
-        t_in = jnp.maximum(
-            jnp.minimum(-u / dx, (w - u) / dx), jnp.minimum(-v / dy, (h - v) / dy)
-        )
-        return jnp.minimum(jnp.maximum(t_in, 0.0), t_end)
-
-    inside = (u >= 0) & (u <= w) & (v >= 0) & (v <= h)
-    t = jax.lax.cond(jnp.all(inside), lambda: jnp.zeros_like(t_end), entry_distance)
+        inside = (uu >= 0) & (uu <= w) & (vv >= 0) & (vv <= h)
+        t_in = jnp.maximum(jnp.minimum(-uu / dx, (w - uu) / dx), jnp.minimum(-vv / dy, (h - vv) / dy))
+        t0 = jnp.where(inside, 0.0, jnp.minimum(jnp.maximum(t_in, 0.0), t_end))
+        return rays, t0, ok
 
     field = rcm.field
     hp, wp = field.shape[-2:]
     marcher = _Marcher(field.reshape(-1), wp, hp * wp, float((hp - 1) * wp), hp * wp > (1 << 22))
-    # Phase A first for everyone, then alternating rounds with compaction of stragglers.
-    first_a, first_b = rounds[0]
-    t = jax.lax.fori_loop(0, first_a, lambda _, x: marcher.step_a(rays, x), t, )
-    k = marcher.to_cell(rays, t)
-    k = jax.lax.fori_loop(0, first_b, lambda _, x: marcher.step_b(rays, x), k, unroll=True)
     max_rounds = 2 * (hp + wp) + 64
-    k = marcher.cascade(rays, k, rounds[1:], sub_rounds, shrink, max_rounds)
-    t_hit = marcher.hit_distance(rays, k)
-    ranges = jnp.where(t_hit <= t_end, t_hit * rcm.resolution, max_range)
-    ranges = jnp.where(finite[:, None], ranges, jnp.nan)
-    return ranges.astype(jnp.float32).reshape(*batch, num_beams)
+
+    def ranges_of(rays, k, ok):
+        t_hit = marcher.hit_distance(rays, k)
+        ranges = jnp.where(t_hit <= rays.t_end, t_hit * rcm.resolution, max_range)
+        return jnp.where(ok, ranges, jnp.nan)
+
+    # Phase 1, block by block (a block's arrays stay in cache): the first round on every
+    # ray; the stragglers of each block (at most a 1 / shrink of it, more rounds run
+    # until then) are compacted and carry on together in phase 2.
+    block = min(_BLOCK, -(-num_rays // 256) * 256)
+    num_blocks = -(-num_rays // block)
+    cap = block // shrink
+    first_a, first_b = rounds[0]
+    last = sub_rounds[-1]
+
+    def first_round(i):
+        r = i * block + jnp.arange(block, dtype=jnp.int32)
+        rays, t, ok = rays_of(r)
+        t = jax.lax.fori_loop(0, first_a, lambda _, x: marcher.step_a(rays, x), t)
+        k = marcher.to_cell(rays, t)
+        k = jax.lax.fori_loop(0, first_b, lambda _, x: marcher.step_b(rays, x), k)
+        for steps_a, steps_b in rounds[1:]:
+            k = marcher.round(rays, k, steps_a, steps_b)
+
+        def cond(carry):
+            j, _, left = carry
+            return (j < max_rounds) & (jnp.sum(left) > cap)
+
+        def body(carry):
+            j, kk, _ = carry
+            kk = marcher.round(rays, kk, *last)
+            return j + 1, kk, ~marcher.done(rays, kk)
+
+        _, k, left = jax.lax.while_loop(cond, body, (0, k, ~marcher.done(rays, k)))
+        local = _compact(left, cap)
+        k_left = k.at[local].get(mode="fill", fill_value=0)
+        r_left = jnp.where(local < block, i * block + local, num_blocks * block)
+        return ranges_of(rays, k, ok), r_left, k_left
+
+    ranges, r_left, k_left = jax.lax.map(first_round, jnp.arange(num_blocks, dtype=jnp.int32))
+    # Phase 2: the stragglers of all blocks, compacted level by level.
+    r_left, k_left = r_left.reshape(-1), k_left.reshape(-1)
+    rays, _, ok = rays_of(r_left)
+    k_left = marcher.cascade(rays, k_left, sub_rounds, sub_rounds, shrink, max_rounds)
+    ranges = ranges.reshape(-1).at[r_left].set(ranges_of(rays, k_left, ok), mode="drop")
+    return ranges[:num_rays].astype(jnp.float32).reshape(*batch, num_beams)
+
+
+def _compact(mask: jax.Array, size: int) -> jax.Array:
+    """Indices of the first ``size`` True entries of the 1-D ``mask``, in order, padded with
+    ``len(mask)`` (a running count and a scatter: cheaper than ``jnp.nonzero`` on the CPU)."""
+    n = mask.shape[0]
+    count = jax.lax.associative_scan(jnp.add, mask.astype(jnp.int32))
+    slot = jnp.where(mask, count - 1, size)
+    return jnp.full(size, n, jnp.int32).at[slot].set(jnp.arange(n, dtype=jnp.int32), mode="drop")

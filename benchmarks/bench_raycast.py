@@ -1,12 +1,18 @@
 """Ray casting: ns per ray of the JAX kernel and of the numpy exact-traversal reference.
 
     python benchmarks/bench_raycast.py [--map MAP.yaml] [--rays 1000000] [--max-range 10]
+                                       [--cpu-devices N]
 
 Default map: the Willow Garage map in ../shared/data/maps, else the built-in office map.
 Three query sets of about ``--rays`` rays each:
   random-scan  random poses in free space, each with a full circle of beams (random yaw);
   random-rays  every ray its own random pose and direction (one beam per pose);
   grid-scan    a regular grid of poses over the free space, a full circle of beams each.
+
+Two JAX rows per query set: ``jax-1dev``, one ``cast_rays`` call on one device (XLA's own
+threads), and ``jax-Ndev``, ``cast_rays_sharded`` with the poses split over N JAX CPU
+devices, one per core (``--cpu-devices``, default the number of cores; the ratio column
+compares this row with numpy).  Both give the same ranges bit for bit.
 
 Times are the minimum over ``--repeats`` calls (the machine is shared: the minimum is the
 least disturbed figure); cpu_ns is the process CPU time per ray (both XLA threads), which
@@ -23,6 +29,11 @@ from pathlib import Path
 
 import jax
 import numpy as np
+
+if __name__ == "__main__":  # one JAX CPU device per core, before JAX starts its backend
+    _argv = sys.argv[1:]
+    _n = _argv[_argv.index("--cpu-devices") + 1] if "--cpu-devices" in _argv else os.cpu_count()
+    jax.config.update("jax_num_cpu_devices", int(_n))
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from _harness import SHARED, header, timed_numpy  # noqa: E402
@@ -60,6 +71,8 @@ def main() -> None:
     ap.add_argument("--max-range", type=float, default=10.0)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-numpy", action="store_true")
+    ap.add_argument("--cpu-devices", type=int, default=os.cpu_count(),
+                    help="JAX CPU devices for the sharded row (default: one per core)")
     args = ap.parse_args()
 
     path = args.map or SHARED / "maps" / "willow_garage_2010" / "willow-2010-02-18-0.10.yaml"
@@ -74,34 +87,51 @@ def main() -> None:
     cast = jax.jit(og.cast_rays, static_argnames=("max_range",))
     rng = np.random.default_rng(0)
     print(f"# load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print(f"{'query':<12} {'rays':>9} {'jit_s':>7} {'jax_ns/ray':>11} {'cpu_ns':>7} {'numpy_ns/ray':>13} {'ratio':>7}  agree")
+    print(f"# JAX devices: {len(jax.devices())} x {jax.devices()[0].platform}")
+    print(f"{'query':<12} {'kernel':<9} {'rays':>9} {'jit_s':>7} {'jax_ns/ray':>11} {'cpu_ns':>7} {'numpy_ns/ray':>13} {'ratio':>7}  agree")
+    devices = jax.devices()
+    one = devices[0]
     for label, (poses, angles) in query_sets(grid, args.rays, rng).items():
-        poses_d = jax.numpy.asarray(poses, jax.numpy.float32)
-        angles_d = jax.numpy.asarray(angles, jax.numpy.float32)
         n = poses.shape[0] * angles.shape[0]
-        t0 = time.perf_counter()
-        ranges = jax.block_until_ready(cast(rcm, poses_d, angles_d, args.max_range))
-        first = time.perf_counter() - t0
-        wall, cpu = [], []
-        for _ in range(args.repeats):
-            t0, c0 = time.perf_counter(), time.process_time()
-            jax.block_until_ready(cast(rcm, poses_d, angles_d, args.max_range))
-            wall.append(time.perf_counter() - t0)
-            cpu.append(time.process_time() - c0)
-        best = min(wall)
-        jax_ns, cpu_ns = best / n * 1e9, min(cpu) / n * 1e9
-        if args.skip_numpy:
-            print(f"{label:<12} {n:>9} {first - best:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {'-':>13} {'-':>7}")
-            continue
-        np_s, (strict, _) = timed_numpy(
-            lambda: cast_rays_ref(grid.data, grid.resolution, grid.origin, poses, angles, args.max_range)
-        )
-        np_ns = np_s / n * 1e9
-        agree = np.mean(np.abs(np.asarray(ranges) - strict) <= grid.resolution * (1 + 1e-4))
-        print(
-            f"{label:<12} {n:>9} {first - best:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {np_ns:>13.1f} "
-            f"{np_ns / jax_ns:>6.1f}x  {agree:.5f}"
-        )
+        angles_d = jax.numpy.asarray(angles, jax.numpy.float32)
+        poses_1 = jax.device_put(jax.numpy.asarray(poses, jax.numpy.float32), one)
+        runs = [("jax-1dev", lambda: cast(rcm, poses_1, angles_d, args.max_range))]
+        if len(devices) > 1:  # poses laid out over the devices beforehand, as poses_1 is on one
+            mesh = jax.sharding.Mesh(np.asarray(devices), ("poses",))
+            split = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("poses"))
+            poses_n = jax.device_put(jax.numpy.asarray(poses, jax.numpy.float32), split)
+            runs.append((f"jax-{len(devices)}dev",
+                         lambda: og.cast_rays_sharded(rcm, poses_n, angles_d, args.max_range)))
+        rows = []
+        for kind, call in runs:
+            t0 = time.perf_counter()
+            ranges = np.asarray(jax.block_until_ready(call()))
+            first = time.perf_counter() - t0
+            wall, cpu = [], []
+            for _ in range(args.repeats):
+                t0, c0 = time.perf_counter(), time.process_time()
+                jax.block_until_ready(call())
+                wall.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
+            best = min(wall)
+            rows.append((kind, first - best, best / n * 1e9, min(cpu) / n * 1e9, ranges))
+        if len(rows) > 1:
+            assert np.array_equal(rows[0][4], rows[1][4], equal_nan=True), "sharded ranges differ"
+        np_ns = strict = None
+        if not args.skip_numpy:
+            np_s, (strict, _) = timed_numpy(
+                lambda: cast_rays_ref(grid.data, grid.resolution, grid.origin, poses, angles, args.max_range)
+            )
+            np_ns = np_s / n * 1e9
+        for kind, jit_s, jax_ns, cpu_ns, ranges in rows:
+            if strict is None:
+                print(f"{label:<12} {kind:<9} {n:>9} {jit_s:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {'-':>13} {'-':>7}")
+                continue
+            agree = np.mean(np.abs(ranges - strict) <= grid.resolution * (1 + 1e-4))
+            print(
+                f"{label:<12} {kind:<9} {n:>9} {jit_s:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {np_ns:>13.1f} "
+                f"{np_ns / jax_ns:>6.1f}x  {agree:.5f}"
+            )
     print(f"# load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

@@ -143,6 +143,69 @@ def test_shapes_jit_vmap_and_determinism():
     np.testing.assert_allclose(np.asarray(vm).reshape(-1, 7), flat, rtol=0, atol=1e-5)
 
 
+def test_ranges_do_not_depend_on_blocks_or_schedule(monkeypatch):
+    # The blocks of phase 1, the rounds and the compaction levels only decide when a ray
+    # takes its steps, never which: every schedule gives the same ranges bit for bit.  Tiny
+    # blocks with one step per round force the per-block extra rounds, several phase-2
+    # levels and a padded last block.
+    from ogm2pgbm_jax.sensors import raycast
+
+    grid = diagonal_walls_map()
+    rcm = og.ray_cast_map(grid)
+    rng = np.random.default_rng(5)
+    poses = jnp.asarray(poses_in(grid, 301, rng), jnp.float32)
+    angles = jnp.linspace(-np.pi, np.pi, 101, endpoint=False)
+    run = lambda **kw: np.asarray(jax.jit(lambda p, a: og.cast_rays(rcm, p, a, 6.0, **kw))(poses, angles))
+    default = run()
+    monkeypatch.setattr(raycast, "_BLOCK", 256)
+    for kw in ({}, {"rounds": ((1, 1),), "sub_rounds": ((1, 1),), "shrink": 2}, {"rounds": ((0, 3), (2, 0))}):
+        assert np.array_equal(run(**kw), default, equal_nan=True), kw
+
+
+def test_sharded_casting_equals_one_device():
+    # Two host devices in a fresh process: the poses split over both, an odd count (padded)
+    # and a batch shape; equal bit for bit to the one-device program.
+    script = """
+import jax, numpy as np
+jax.config.update("jax_num_cpu_devices", 2)
+import ogm2pgbm_jax as og
+assert len(jax.devices()) == 2
+grid = og.builtin_map()
+rng = np.random.default_rng(0)
+free = np.argwhere(grid.free)
+cells = free[rng.integers(0, len(free), 1001)]
+poses = np.c_[grid.cell_centers(cells[:, 0], cells[:, 1]), rng.uniform(-3, 3, 1001)]
+angles = np.linspace(-2.0, 2.0, 37)
+rcm = og.ray_cast_map(grid)
+one = np.asarray(jax.jit(og.cast_rays, static_argnames="max_range")(rcm, poses, angles, max_range=8.0))
+two = np.asarray(og.cast_rays_sharded(grid, poses.reshape(7, 143, 3), angles, 8.0))
+assert two.shape == (7, 143, 37), two.shape
+assert np.array_equal(one, two.reshape(1001, 37), equal_nan=True)
+print("ok")
+"""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+def test_sharded_casting_on_one_device_is_cast_rays():
+    grid = diagonal_walls_map()
+    rcm = og.ray_cast_map(grid)
+    poses = poses_in(grid, 20, np.random.default_rng(6))
+    angles = np.linspace(-1.0, 1.0, 9)
+    one = og.cast_rays_sharded(rcm, poses, angles, 5.0, devices=jax.devices()[:1])
+    assert np.array_equal(np.asarray(one), np.asarray(og.cast_rays(rcm, poses, angles, 5.0)), equal_nan=True)
+    with pytest.raises(og.ParameterError):
+        og.cast_rays_sharded(grid, np.zeros((2, 2)), np.zeros(3), 5.0)
+    with pytest.raises(og.ParameterError):
+        og.cast_rays_sharded(grid, np.zeros((2, 3)), np.zeros(3), 0.0)
+
+
 def test_bad_parameters():
     grid = diagonal_walls_map()
     with pytest.raises(og.ParameterError):

@@ -18,7 +18,7 @@ from .maps import (
 from . import se2
 from .bim import LIDAR_HEIGHT, IfcMaps, StoreyMap, ifc_to_maps, synthetic_office
 from .pgbm import PgbmConfig, PoseGraphMap, Submap, load_pgbm, ogm_to_pgbm, save_pgbm
-from .sensors import RayCastMap, cast_rays, ray_cast_map
+from .sensors import RayCastMap, cast_rays, cast_rays_sharded, ray_cast_map
 from .sensors.lidar import LidarSpec
 from .sim import Sequence, SimConfig, load_sequence, save_sequence, simulate
 from . import eval, filters, sim
@@ -54,6 +54,7 @@ __all__ = [
     "__version__",
     "builtin_map",
     "cast_rays",
+    "cast_rays_sharded",
     "distance_field",
     "grid_to_world",
     "load_map",

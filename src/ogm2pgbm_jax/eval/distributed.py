@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._sharding import shard_map
 from ..errors import ParameterError
 
 AXIS = "seeds"
@@ -69,15 +70,6 @@ def seed_mesh(devices: Sequence[Any] | None = None) -> jax.sharding.Mesh:
     return jax.sharding.Mesh(devs, (AXIS,))
 
 
-def _shard_map():
-    try:
-        return jax.shard_map  # JAX >= 0.6
-    except AttributeError:  # pragma: no cover
-        from jax.experimental.shard_map import shard_map
-
-        return shard_map
-
-
 @functools.lru_cache(maxsize=32)
 def _sharded_program(kernel, global_init: bool, mesh: jax.sharding.Mesh):
     from jax.sharding import PartitionSpec as P
@@ -87,13 +79,7 @@ def _sharded_program(kernel, global_init: bool, mesh: jax.sharding.Mesh):
     def body(key_data, *args):
         return run_program(kernel, global_init, jax.random.wrap_key_data(key_data), *args)
 
-    smap = _shard_map()
-    import inspect
-
-    names = inspect.signature(smap).parameters
-    kw = {"check_vma": False} if "check_vma" in names else {"check_rep": False}
-    fn = smap(body, mesh=mesh, in_specs=(P(AXIS),) + (P(),) * 7, out_specs=P(AXIS), **kw)
-    return jax.jit(fn)
+    return jax.jit(shard_map(body, mesh, (P(AXIS),) + (P(),) * 7, P(AXIS)))
 
 
 def _global_keys(key_data: np.ndarray, mesh: jax.sharding.Mesh) -> jax.Array:

@@ -1,5 +1,5 @@
 """Sensors: ray casting (more models arrive with the localization issues)."""
 
-from .raycast import RayCastMap, cast_rays, ray_cast_map
+from .raycast import RayCastMap, cast_rays, cast_rays_sharded, ray_cast_map
 
-__all__ = ["RayCastMap", "cast_rays", "ray_cast_map"]
+__all__ = ["RayCastMap", "cast_rays", "cast_rays_sharded", "ray_cast_map"]

@@ -30,12 +30,14 @@ setup).
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import functools
+from typing import Any, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._sharding import shard_map
 from ..errors import ParameterError
 from ..maps.distance import clearance_field
 from ..maps.grid import OccupancyGrid, world_to_grid
@@ -335,6 +337,20 @@ _SUB_ROUNDS = ((4, 2),)
 _BLOCK = 16384
 
 
+def _inputs(grid, poses, angles, max_range, unknown):
+    """The checked inputs of :func:`cast_rays`: (RayCastMap, float32 poses, float32 angles)."""
+    rcm = grid if isinstance(grid, RayCastMap) else ray_cast_map(grid, unknown)
+    poses = jnp.asarray(poses, dtype=jnp.float32)
+    angles = jnp.asarray(angles, dtype=jnp.float32)
+    if poses.ndim < 1 or poses.shape[-1] != 3:
+        raise ParameterError(f"poses must have shape (..., 3), got {poses.shape}")
+    if angles.ndim != 1:
+        raise ParameterError(f"angles must have shape (B,), got {angles.shape}")
+    if isinstance(max_range, (int, float)) and not max_range > 0:
+        raise ParameterError(f"max_range must be > 0 metres, got {max_range!r}")
+    return rcm, poses, angles
+
+
 def cast_rays(
     grid: OccupancyGrid | RayCastMap,
     poses: Any,
@@ -365,15 +381,7 @@ def cast_rays(
         (Yaws and beam angles are meant in radians of modest size: beyond |1e5| their
         float32 cosines lose accuracy.)
     """
-    rcm = grid if isinstance(grid, RayCastMap) else ray_cast_map(grid, unknown)
-    poses = jnp.asarray(poses, dtype=jnp.float32)
-    angles = jnp.asarray(angles, dtype=jnp.float32)
-    if poses.ndim < 1 or poses.shape[-1] != 3:
-        raise ParameterError(f"poses must have shape (..., 3), got {poses.shape}")
-    if angles.ndim != 1:
-        raise ParameterError(f"angles must have shape (B,), got {angles.shape}")
-    if isinstance(max_range, (int, float)) and not max_range > 0:
-        raise ParameterError(f"max_range must be > 0 metres, got {max_range!r}")
+    rcm, poses, angles = _inputs(grid, poses, angles, max_range, unknown)
     batch = poses.shape[:-1]
     flat_poses = poses.reshape(-1, 3)
     num_beams = angles.shape[0]
@@ -480,3 +488,57 @@ def _compact(mask: jax.Array, size: int) -> jax.Array:
     count = jax.lax.associative_scan(jnp.add, mask.astype(jnp.int32))
     slot = jnp.where(mask, count - 1, size)
     return jnp.full(size, n, jnp.int32).at[slot].set(jnp.arange(n, dtype=jnp.int32), mode="drop")
+
+
+def cast_rays_sharded(
+    grid: OccupancyGrid | RayCastMap,
+    poses: Any,
+    angles: Any,
+    max_range: float,
+    unknown: str = "pass",
+    *,
+    devices: Sequence[jax.Device] | None = None,
+) -> jax.Array:
+    """:func:`cast_rays` with the poses split over several devices, one shard each.
+
+    The poses are laid out over a 1-D mesh of ``devices`` (default: this process's devices)
+    and every device casts the rays of its own poses under ``shard_map``; a ray's range
+    does not depend on its shard, so the result equals :func:`cast_rays` bit for bit.  On
+    a CPU this is how JAX uses several cores for one batch of rays: start JAX with one CPU
+    device per core (``jax.config.update("jax_num_cpu_devices", os.cpu_count())`` before
+    the first computation, or ``XLA_FLAGS=--xla_force_host_platform_device_count=N``).
+    With one device, or fewer poses than devices, it is :func:`cast_rays`.
+
+    Called on the host (not traceable): a jitted program is built once per device set.
+    """
+    rcm, poses, angles = _inputs(grid, poses, angles, max_range, unknown)
+    devs = tuple(devices) if devices is not None else tuple(jax.local_devices())
+    batch = poses.shape[:-1]
+    flat = poses.reshape(-1, 3)
+    n = flat.shape[0]
+    if len(devs) < 2 or n < len(devs):
+        return cast_rays(rcm, poses, angles, max_range)
+    # Pad to a multiple of the device count with non-finite poses (done at once, dropped).
+    pad = -n % len(devs)
+    if pad:
+        flat = jnp.concatenate([flat, jnp.full((pad, 3), jnp.nan, jnp.float32)])
+    mesh, caster = _sharded_caster(devs)
+    from jax.sharding import NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    split, whole = NamedSharding(mesh, P("poses")), NamedSharding(mesh, P())
+    args = (jax.device_put(flat, split),
+            *jax.device_put((angles, rcm, jnp.asarray(max_range, jnp.float32)), whole))
+    ranges = caster(*args)
+    return (ranges[:n] if pad else ranges).reshape(*batch, angles.shape[0])
+
+
+@functools.lru_cache(maxsize=8)
+def _sharded_caster(devices: tuple[jax.Device, ...]):
+    from jax.sharding import Mesh
+    from jax.sharding import PartitionSpec as P
+
+    mesh = Mesh(np.asarray(devices), ("poses",))
+    body = shard_map(lambda p, a, r, m: cast_rays(r, p, a, m), mesh,
+                     (P("poses"), P(), P(), P()), P("poses"))
+    return mesh, jax.jit(body)

@@ -13,17 +13,26 @@ traversal with an explicit cell index), so it never slips through a corner: a on
 diagonal wall stops it.  The reported range is the distance to the boundary of the first
 obstacle cell the ray enters.
 
-Speed on the CPU comes from avoiding lock-step divergence (REFERENCE section 8):
+Speed on the CPU comes from avoiding lock-step divergence (REFERENCE section 8) and from
+keeping the working arrays in cache:
 
 * *phase A* steps only jump; their state is one float per ray and they are cheap.  A ray
   parks once its cell is next to an obstacle (clearance below half a cell);
 * *phase B* steps jump or walk cell by cell; their state is the cell index;
-* rounds of a few A steps then a few B steps run on every ray; the stragglers left after the
-  fixed rounds are compacted into arrays of a quarter of the size (and so on), so no ray
-  waits for the slowest one.
+* *blocks*: the rays are taken 16384 at a time (``lax.map``), each block building its rays
+  from the poses and running the first round (a few A steps, then a few B steps) while its
+  arrays stay in cache; passes over all 10^6 rays at once are bound by memory, not by the
+  marching.  Each block compacts its stragglers (at most a quarter of it: more rounds run
+  until then);
+* the stragglers of all blocks then go on together in rounds of A and B steps, compacted
+  again into arrays of a quarter of the size (and so on), so no ray waits for the slowest.
 
-The field is int16 in 1/64 cells (rounded down, so never larger than the true clearance): a
-quarter of the float32 memory per plane, so the four planes of a large map stay in cache.
+A ray's steps never depend on the blocks, rounds or levels it runs in: every schedule
+gives the same ranges bit for bit.  :func:`cast_rays_sharded` splits the poses over
+several devices (one JAX CPU device per core on a CPU).
+
+The field is int16 in 1/64 cells (rounded down, so never larger than the true clearance): half
+the float32 memory per plane, so the four planes of a large map stay in cache.
 Direction cosines use a polynomial sincos (XLA's CPU sin / cos cost as much as the whole
 setup).
 """
@@ -327,10 +336,10 @@ class _Marcher(NamedTuple):
         return k.reshape(-1).at[idx].set(sub_k, mode="drop").reshape(k.shape)
 
 
-# Steps (phase A, phase B) per round: on all rays, and on each level of stragglers.
-# (Tuned on the Willow Garage map; B steps are unrolled, A steps are not: XLA duplicates the
-# chain of an unrolled A loop into every gather.  With the quadrant clearance two thirds of
-# random rays are done after the first round.)
+# Steps (phase A, phase B) per round: the first in the blocks of phase 1, then on each level
+# of stragglers.  (Tuned on the Willow Garage map; A steps are not unrolled: XLA duplicates
+# the chain of an unrolled A loop into every gather.  With the quadrant clearance three
+# quarters of random rays are done after the first round.)
 _ROUNDS = ((6, 2),)
 _SUB_ROUNDS = ((4, 2),)
 # Rays per block of phase 1.
@@ -412,17 +421,16 @@ def cast_rays(
         uu, vv, cpp, spp, ok = get(u, pose), get(v, pose), get(cp, pose), get(sp, pose), get(finite, pose)
         cbb, sbb = get(cb, beam), get(sb, beam)
         ok = ok & (r < num_rays)
+        # Flat rays carry their direction in (cp, sp), with (cb, sb) = (1, 0).
         one = jnp.ones((), jnp.float32)
-        # Direction as the top-level formula builds it (cos(yaw) cos(beam) - ...); the
-        # marcher's direction() adds the 1e-30.
-        ray = _Rays(0, 0, 0, 0, cpp, spp, cbb, sbb, 0)
-        dx, dy = ray.direction()
+        cpp, spp = cpp * cbb - spp * sbb, spp * cbb + cpp * sbb
+        dx, dy = _Rays(0, 0, 0, 0, cpp, spp, one, 0 * one, 0).direction()
         cu, cv = jnp.floor(uu), jnp.floor(vv)
         # Where each ray leaves the map rectangle [0, w] x [0, h]; the end stops 1e-3 cells
         # short of it, so that a ray's last cell is in the map or its frame, never beyond.
         t_out = jnp.minimum(((dx > 0) * w - uu) / dx, ((dy > 0) * h - vv) / dy)
         t_end = jnp.where(ok, jnp.minimum(t_out - 1e-3, max_cells), 0.0)
-        rays = _Rays(cu + 1.0, cv + 1.0, uu - cu, vv - cv, dx - 1e-30, dy - 1e-30, one, 0 * one, t_end)
+        rays = _Rays(cu + 1.0, cv + 1.0, uu - cu, vv - cv, cpp, spp, one, 0 * one, t_end)
         # Rays from poses outside the map start where they enter it (or past their end).
         inside = (uu >= 0) & (uu <= w) & (vv >= 0) & (vv <= h)
         t_in = jnp.maximum(jnp.minimum(-uu / dx, (w - uu) / dx), jnp.minimum(-vv / dy, (h - vv) / dy))

@@ -224,3 +224,24 @@ def test_help_explains_units():
     r = subprocess.run([sys.executable, "-m", "ogm2pgbm_jax", "reproduce", "--help"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "--quick" in r.stdout and "seconds" in r.stdout
+
+
+def test_convergence_chart_with_failed_seeds_is_drawn_without_warnings(tmp_path):
+    # Cells where the upper quartile falls between two failed seeds (inf - inf in numpy's
+    # interpolation: a NaN whisker before) and one where all fail: bars, whiskers and
+    # "failed" labels, and no numpy warning on the way.
+    import warnings
+
+    from ogm2pgbm_jax.eval import report
+
+    def cell(method, seq, times):
+        seeds = [{"failed": t is None, "convergence_time_s": t} for t in times]
+        return {"method": method, "mode": "global", "sequence": seq, "num_seeds": len(times),
+                "metrics": {"seeds": seeds, "summary": {"num_failed": sum(t is None for t in times)}}}
+
+    cells = [cell("amcl", "1-1", [2.0, 3.0, 5.0, 4.0, None, None, None]), cell("gmcl", "1-1", [None] * 4),
+             cell("amcl", "2-1", [1.0, 1.5, None, None, None])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        report.convergence_chart(cells, ["1-1", "2-1"], tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 10_000

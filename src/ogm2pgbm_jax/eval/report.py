@@ -230,7 +230,8 @@ def boxplot(cells: list[dict[str, Any]], seqs: list[str], path: Path) -> None:
 
 
 def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) -> None:
-    """Median convergence time (bars; whiskers: quartiles over converged seeds), failures."""
+    """Median convergence time over all seeds (bars; whiskers: quartiles, a failed seed counted
+    at the slowest converged one), failures."""
     plt = _plt()
     idx = _index(cells)
     rows = [(m, mode) for m, mode in GLOBAL if any((m, mode, s) in idx for s in seqs)]
@@ -249,8 +250,10 @@ def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) 
             x = j + (k - (len(rows) - 1) / 2) * width
             med = float(np.median(t)) if t.size else np.inf
             if np.isfinite(med):
-                lo, hi = np.percentile(t, [25, 75])
-                hi = min(hi, float(t[np.isfinite(t)].max()))
+                # Quartiles with the failed seeds at the slowest converged one (the whisker
+                # stops there; inf would also make numpy's interpolation warn).
+                finite_max = float(t[np.isfinite(t)].max())
+                lo, hi = np.percentile(np.minimum(t, finite_max), [25, 75])
                 ax.bar(x, med, width * 0.9, color=COLORS[m], alpha=0.8,
                        label=LABELS[m] if j == 0 or not ax.get_legend_handles_labels()[1].count(
                            LABELS[m]) else None)

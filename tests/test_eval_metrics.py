@@ -98,7 +98,10 @@ def test_rpe_of_a_rigidly_moved_copy_is_zero_and_of_a_drift_is_the_drift():
 
 def test_distance_pairs_cut_every_delta_metres():
     p = np.c_[np.arange(11) * 0.5, np.zeros(11), np.zeros(11)]  # 0.5 m steps
-    np.testing.assert_array_equal(distance_pairs(p, 1.0), [[2, 4], [4, 6], [6, 8], [8, 10]])
+    np.testing.assert_array_equal(distance_pairs(p, 1.0), [[0, 2], [2, 4], [4, 6], [6, 8], [8, 10]])
+    # A last stretch shorter than delta makes no pair; a path shorter than delta none at all.
+    np.testing.assert_array_equal(distance_pairs(p[:10], 1.0), [[0, 2], [2, 4], [4, 6], [6, 8]])
+    assert distance_pairs(p[:2], 1.0).shape == (0, 2)
 
 
 # --------------------------------------------------------------------------------------

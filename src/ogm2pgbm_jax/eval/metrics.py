@@ -268,14 +268,14 @@ def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def distance_pairs(poses: Any, delta: float) -> np.ndarray:
     """Consecutive index pairs ``(i, j)`` about ``delta`` metres of path apart (evo's
-    ``filter_pairs_by_path`` without ``all_pairs``): the path is cut every time its length
-    since the last cut reaches ``delta``."""
+    ``filter_pairs_by_path`` without ``all_pairs``): the path is cut at its first pose and
+    then every time its length since the last cut reaches ``delta``."""
     p = np.asarray(poses, np.float64)
     if not delta > 0:
         raise ParameterError(f"RPE distance delta must be > 0 m, got {delta!r}")
     step = np.r_[0.0, np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))]
-    ids, acc = [], 0.0
-    for i, d in enumerate(step):
+    ids, acc = [0], 0.0
+    for i, d in enumerate(step[1:], start=1):
         acc += float(d)
         if acc >= delta:
             ids.append(i)

@@ -300,6 +300,23 @@ class _Marcher(NamedTuple):
         return jnp.where((self.value(k) == _OBSTACLE) & (t <= rays.t_end), t, jnp.inf)
 
     # --- the cascade ---------------------------------------------------------------------
+    def until_at_most(self, rays: _Rays, k: jax.Array, limit: int, steps: tuple[int, int],
+                      max_rounds: int) -> tuple[jax.Array, jax.Array]:
+        """Rounds of ``steps`` while more than ``limit`` rays are left; returns the cell
+        indices and the mask of the rays not done (``max_rounds`` is a guard no ray reaches)."""
+
+        def cond(carry):
+            i, _, left = carry
+            return (i < max_rounds) & (jnp.sum(left) > limit)
+
+        def body(carry):
+            i, kk, _ = carry
+            kk = self.round(rays, kk, *steps)
+            return i + 1, kk, ~self.done(rays, kk)
+
+        _, k, left = jax.lax.while_loop(cond, body, (0, k, ~self.done(rays, k)))
+        return k, left
+
     def cascade(self, rays: _Rays, k: jax.Array, rounds, sub_rounds, shrink: int, max_rounds: int):
         """Rounds until every ray is done; returns the final cell indices (shape of k).
 
@@ -318,16 +335,7 @@ class _Marcher(NamedTuple):
         capacity = n // shrink
         limit = capacity if capacity >= 256 else 0
 
-        def cond(carry):
-            i, _, left = carry
-            return (i < max_rounds) & (jnp.sum(left) > limit)
-
-        def body(carry):
-            i, kk, _ = carry
-            kk = self.round(rays, kk, *last)
-            return i + 1, kk, ~self.done(rays, kk)
-
-        _, k, left = jax.lax.while_loop(cond, body, (0, k, ~self.done(rays, k)))
+        k, left = self.until_at_most(rays, k, limit, last, max_rounds)
         if not limit:
             return k
         idx = _compact(left.reshape(-1), capacity)
@@ -464,17 +472,7 @@ def cast_rays(
         k = jax.lax.fori_loop(0, first_b, lambda _, x: marcher.step_b(rays, x), k)
         for steps_a, steps_b in rounds[1:]:
             k = marcher.round(rays, k, steps_a, steps_b)
-
-        def cond(carry):
-            j, _, left = carry
-            return (j < max_rounds) & (jnp.sum(left) > cap)
-
-        def body(carry):
-            j, kk, _ = carry
-            kk = marcher.round(rays, kk, *last)
-            return j + 1, kk, ~marcher.done(rays, kk)
-
-        _, k, left = jax.lax.while_loop(cond, body, (0, k, ~marcher.done(rays, k)))
+        k, left = marcher.until_at_most(rays, k, cap, last, max_rounds)
         local = _compact(left, cap)
         k_left = k.at[local].get(mode="fill", fill_value=0)
         r_left = jnp.where(local < block, i * block + local, num_blocks * block)

@@ -202,11 +202,9 @@ def motion_filter(poses: np.ndarray, stamps: np.ndarray, max_distance: float,
 
 
 # Scans are cast in chunks of this many poses: one compiled shape for every map (the JIT
-# cost is paid once, and hits the persistent cache across maps), and ray-state arrays that
-# stay in cache.  The step schedule suits full scans from free space; results do not depend
-# on it.
+# cost is paid once, and hits the persistent cache across maps).  The caster's default step
+# schedule serves full scans as well as any (measured on OGM_empty, 256 x 1081 rays).
 SCAN_CHUNK = 256
-_SCAN_SCHEDULE = dict(rounds=((12, 3),), sub_rounds=((6, 2),), shrink=32)
 
 
 @functools.lru_cache(maxsize=1)
@@ -217,7 +215,7 @@ def _jitted_cast():
 
     from ..sensors.raycast import cast_rays
 
-    return jax.jit(cast_rays, static_argnames=("max_range", "rounds", "sub_rounds", "shrink"))
+    return jax.jit(cast_rays, static_argnames=("max_range",))
 
 
 def simulate_scans(grid: OccupancyGrid, poses: np.ndarray, lidar: LidarSpec,
@@ -233,7 +231,7 @@ def simulate_scans(grid: OccupancyGrid, poses: np.ndarray, lidar: LidarSpec,
         return np.zeros((0, lidar.num_beams), np.float32)
     rcm = ray_cast_map(grid, unknown)
     angles = jax.numpy.asarray(lidar.angles, jax.numpy.float32)
-    cast = functools.partial(_jitted_cast(), max_range=float(lidar.range_max), **_SCAN_SCHEDULE)
+    cast = functools.partial(_jitted_cast(), max_range=float(lidar.range_max))
     chunk = min(SCAN_CHUNK, n)
     pad = -n % chunk
     padded = np.concatenate([poses, np.repeat(poses[-1:], pad, axis=0)])

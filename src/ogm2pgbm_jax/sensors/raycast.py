@@ -137,13 +137,10 @@ def ray_cast_map(grid: OccupancyGrid, unknown: str = "pass") -> RayCastMap:
 
 
 # --------------------------------------------------------------------------------------
-# Rays.  A batch of rays is described by broadcasting arrays
-#   Rays(cu, cv, u, v, cp, sp, cb, sb, t_end)
-# with the origin (cu + u, cv + v) in padded grid cells and the direction (cp cb - sp sb,
-# sp cb + cp sb): at the top level cu, cv, u, v, cp, sp are (P, 1) per pose, cb, sb (1, B) per beam
-# and t_end (P, B), so that no per-ray origin or direction is ever stored; compacted
-# stragglers carry flat (n,) arrays with cb = 1, sb = 0.  Directions are rebuilt inside each
-# step, where they cost a few multiplies instead of memory traffic.
+# Rays.  A batch of rays is flat (n,) arrays
+#   Rays(cu, cv, u, v, dx, dy, t_end)
+# with the origin (cu + u, cv + v) in padded grid cells, the direction (dx, dy) and the end
+# t_end (cells along the ray).
 # --------------------------------------------------------------------------------------
 class _Rays(NamedTuple):
     # The origin is (cu + u, cv + v): integer cell coordinates cu, cv and a fraction u, v in
@@ -154,38 +151,18 @@ class _Rays(NamedTuple):
     cv: jax.Array
     u: jax.Array
     v: jax.Array
-    cp: jax.Array
-    sp: jax.Array
-    cb: jax.Array
-    sb: jax.Array
+    dx: jax.Array
+    dy: jax.Array
     t_end: jax.Array
 
     def direction(self) -> tuple[jax.Array, jax.Array]:
         # + 1e-30 keeps a component that cancels to exactly 0 (yaw = -beam angle) off zero,
         # so 1/dx stays finite; it changes no other value.
-        return (
-            self.cp * self.cb - self.sp * self.sb + 1e-30,
-            self.sp * self.cb + self.cp * self.sb + 1e-30,
-        )
+        return self.dx + 1e-30, self.dy + 1e-30
 
     def take(self, idx: jax.Array) -> _Rays:
-        """Rays ``idx`` of the flattened batch as flat arrays (index n: a ray that is done)."""
-
-        def get(a, i):
-            return a.reshape(-1).at[i].get(mode="fill", fill_value=0)
-
-        one = jnp.ones((), self.t_end.dtype)
-        if self.cb.ndim:  # top level: per-pose origins and yaws, per-beam angles
-            row = idx // self.t_end.shape[-1]
-            col = idx - row * self.t_end.shape[-1]
-            cp, sp, cb, sb = get(self.cp, row), get(self.sp, row), get(self.cb, col), get(self.sb, col)
-            dx, dy = _Rays(0, 0, 0, 0, cp, sp, cb, sb, 0).direction()
-            sel = row
-        else:
-            dx, dy = get(self.cp, idx), get(self.sp, idx)
-            sel = idx
-        cu, cv, u, v = (get(a, sel) for a in (self.cu, self.cv, self.u, self.v))
-        return _Rays(cu, cv, u, v, dx, dy, one, 0 * one, get(self.t_end, idx))
+        """Rays ``idx`` (index n: a ray that is done)."""
+        return _Rays(*(a.at[idx].get(mode="fill", fill_value=0) for a in self))
 
 
 def _flat_index(wp: int, rays: _Rays, t: jax.Array, dx: jax.Array, dy: jax.Array) -> jax.Array:
@@ -429,16 +406,14 @@ def cast_rays(
         uu, vv, cpp, spp, ok = get(u, pose), get(v, pose), get(cp, pose), get(sp, pose), get(finite, pose)
         cbb, sbb = get(cb, beam), get(sb, beam)
         ok = ok & (r < num_rays)
-        # Flat rays carry their direction in (cp, sp), with (cb, sb) = (1, 0).
-        one = jnp.ones((), jnp.float32)
-        cpp, spp = cpp * cbb - spp * sbb, spp * cbb + cpp * sbb
-        dx, dy = _Rays(0, 0, 0, 0, cpp, spp, one, 0 * one, 0).direction()
+        ray_dx, ray_dy = cpp * cbb - spp * sbb, spp * cbb + cpp * sbb
+        dx, dy = ray_dx + 1e-30, ray_dy + 1e-30
         cu, cv = jnp.floor(uu), jnp.floor(vv)
         # Where each ray leaves the map rectangle [0, w] x [0, h]; the end stops 1e-3 cells
         # short of it, so that a ray's last cell is in the map or its frame, never beyond.
         t_out = jnp.minimum(((dx > 0) * w - uu) / dx, ((dy > 0) * h - vv) / dy)
         t_end = jnp.where(ok, jnp.minimum(t_out - 1e-3, max_cells), 0.0)
-        rays = _Rays(cu + 1.0, cv + 1.0, uu - cu, vv - cv, cpp, spp, one, 0 * one, t_end)
+        rays = _Rays(cu + 1.0, cv + 1.0, uu - cu, vv - cv, ray_dx, ray_dy, t_end)
         # Rays from poses outside the map start where they enter it (or past their end).
         inside = (uu >= 0) & (uu <= w) & (vv >= 0) & (vv <= h)
         t_in = jnp.maximum(jnp.minimum(-uu / dx, (w - uu) / dx), jnp.minimum(-vv / dy, (h - vv) / dy))

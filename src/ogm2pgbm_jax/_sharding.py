@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import inspect
 
+import jax
+
 
 def shard_map(fn, mesh, in_specs, out_specs):
     try:
-        smap = __import__("jax").shard_map  # JAX >= 0.6
+        smap = jax.shard_map  # JAX >= 0.6
     except AttributeError:  # pragma: no cover
         from jax.experimental.shard_map import shard_map as smap
     names = inspect.signature(smap).parameters

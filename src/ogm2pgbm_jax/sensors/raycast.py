@@ -45,6 +45,8 @@ from typing import Any, NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from .._sharding import shard_map
 from ..errors import ParameterError
@@ -484,7 +486,8 @@ def cast_rays_sharded(
 
     The poses are laid out over a 1-D mesh of ``devices`` (default: this process's devices)
     and every device casts the rays of its own poses under ``shard_map``; a ray's range
-    does not depend on its shard, so the result equals :func:`cast_rays` bit for bit.  On
+    does not depend on its shard, so the result equals the jitted :func:`cast_rays` bit for
+    bit.  On
     a CPU this is how JAX uses several cores for one batch of rays: start JAX with one CPU
     device per core (``jax.config.update("jax_num_cpu_devices", os.cpu_count())`` before
     the first computation, or ``XLA_FLAGS=--xla_force_host_platform_device_count=N``).
@@ -504,9 +507,6 @@ def cast_rays_sharded(
     if pad:
         flat = jnp.concatenate([flat, jnp.full((pad, 3), jnp.nan, jnp.float32)])
     mesh, caster = _sharded_caster(devs)
-    from jax.sharding import NamedSharding
-    from jax.sharding import PartitionSpec as P
-
     split, whole = NamedSharding(mesh, P("poses")), NamedSharding(mesh, P())
     args = (jax.device_put(flat, split),
             *jax.device_put((angles, rcm, jnp.asarray(max_range, jnp.float32)), whole))
@@ -516,9 +516,6 @@ def cast_rays_sharded(
 
 @functools.lru_cache(maxsize=8)
 def _sharded_caster(devices: tuple[jax.Device, ...]):
-    from jax.sharding import Mesh
-    from jax.sharding import PartitionSpec as P
-
     mesh = Mesh(np.asarray(devices), ("poses",))
     body = shard_map(lambda p, a, r, m: cast_rays(r, p, a, m), mesh,
                      (P("poses"), P(), P(), P()), P("poses"))

@@ -48,9 +48,32 @@ def test_files_and_table(run):
     assert "\\begin{tabular}" in (run / "table.tex").read_text()
 
 
+def _robust_index(e, stamps, thr=0.5, excursion=2.0):
+    """Brute force: the first scan within ``thr`` after which no stretch beyond ``thr``
+    lasts ``excursion`` seconds or more (-1 if none)."""
+    for i in range(len(e)):
+        if e[i] > thr:
+            continue
+        j, ok = i, True
+        while j < len(e):
+            if e[j] > thr:
+                k = j
+                while k < len(e) and e[k] > thr:
+                    k += 1
+                if stamps[min(k, len(e) - 1)] - stamps[j] >= excursion:
+                    ok = False
+                    break
+                j = k
+            else:
+                j += 1
+        if ok:
+            return i
+    return -1
+
+
 def test_numbers_equal_an_independent_recomputation(run):
-    """RMSE over the converged part, recomputed in plain numpy from the cached trajectories
-    and the sequence's ground truth (groundtruth.tum interpolated at the scan stamps)."""
+    """Both rules recomputed in plain numpy from the cached trajectories and the sequence's
+    ground truth (groundtruth.tum interpolated at the scan stamps)."""
     from ogm2pgbm_jax.sim import load_sequence_dir
 
     res = json.loads((run / "results.json").read_text())
@@ -60,30 +83,50 @@ def test_numbers_equal_an_independent_recomputation(run):
     rows = {}
     for line in (run / "table.csv").read_text().splitlines()[1:]:
         f = line.split(",")
-        rows[(f[1], f[2], f[4])] = f
+        rows[(f[1], f[2], f[3], f[5], f[7])] = f
     for cell in res["cells"]:
         assert cell["sequence"] == "1-1" and cell["num_seeds"] == 3
         cache = run / "cache" / "1-1" / f"amcl-{cell['mode']}" / cell["cell_key"]
-        t_rmse = []
+        t_paper, t_ok, t_all = [], [], []
         for i, s in enumerate(cell["metrics"]["seeds"]):
             with np.load(cache / f"seed{i:03d}.npz") as z:
                 p = z["poses"].astype(np.float64)
             e = np.sqrt((p[:, 0] - gt[:, 0]) ** 2 + (p[:, 1] - gt[:, 1]) ** 2)
             dyaw = np.angle(np.exp(1j * (p[:, 2] - gt[:, 2])))
             ok = np.nonzero(e <= 0.5)[0]
+            # The robust rule.
+            k = _robust_index(e, stamps)
+            first = ok[0] if ok.size else 0
+            frm = k if k >= 0 else first
+            lost = np.mean(e[first:] > 0.5) if ok.size else 1.0
+            failed = k < 0 or stamps[k] - stamps[0] > 0.95 * (stamps[-1] - stamps[0]) \
+                or lost > 0.05 or e[-1] > 0.5
+            assert s["failed"] == failed and s["success"] == (not failed)
+            assert s["trans_rmse_m"] == pytest.approx(math.sqrt(np.mean(e[frm:] ** 2)), rel=1e-9)
+            assert s["rot_rmse_deg"] == pytest.approx(
+                math.degrees(math.sqrt(np.mean(dyaw[frm:] ** 2))), rel=1e-6)
+            assert s["time_lost_fraction"] == pytest.approx(lost)
+            t_all.append(s["trans_rmse_m"])
+            if not failed:
+                t_ok.append(s["trans_rmse_m"])
+            # The paper's rule.
+            sp = s["paper"]
             if ok.size == 0:
-                assert s["trans_rmse_m"] is None and s["failed"]
+                assert sp["trans_rmse_m"] is None and sp["failed"]
                 continue
             k = ok[0]
-            assert s["convergence_time_s"] == pytest.approx(stamps[k] - stamps[0], abs=1e-9)
-            assert s["failed"] == bool(stamps[k] - stamps[0] > 0.95 * (stamps[-1] - stamps[0]))
-            assert s["trans_rmse_m"] == pytest.approx(math.sqrt(np.mean(e[k:] ** 2)), rel=1e-9)
-            assert s["rot_rmse_deg"] == pytest.approx(
+            assert sp["convergence_time_s"] == pytest.approx(stamps[k] - stamps[0], abs=1e-9)
+            assert sp["failed"] == bool(stamps[k] - stamps[0] > 0.95 * (stamps[-1] - stamps[0]))
+            assert sp["trans_rmse_m"] == pytest.approx(math.sqrt(np.mean(e[k:] ** 2)), rel=1e-9)
+            assert sp["rot_rmse_deg"] == pytest.approx(
                 math.degrees(math.sqrt(np.mean(dyaw[k:] ** 2))), rel=1e-6)
-            t_rmse.append(s["trans_rmse_m"])
-        if t_rmse:
-            csv_mean = float(rows[("amcl", cell["mode"], "trans_rmse")][6])
-            assert csv_mean == pytest.approx(100 * np.mean(t_rmse), rel=1e-5)
+            t_paper.append(sp["trans_rmse_m"])
+        for rule, runs, vals in (("paper", "converged", t_paper), ("robust", "successful", t_ok),
+                                 ("robust", "all", t_all)):
+            if vals:
+                row = rows[(rule, "amcl", cell["mode"], "trans_rmse", runs)]
+                assert float(row[8]) == pytest.approx(100 * np.mean(vals), rel=1e-5)
+                assert float(row[10]) == pytest.approx(100 * np.median(vals), rel=1e-5)
 
 
 def test_provenance_is_recorded(run):

@@ -39,8 +39,11 @@ def test_localize_writes_trajectories_and_metrics(seq_dir, tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert (m["method"], m["sequence"], m["num_seeds"]) == ("amcl", "office-synthetic", 10)
     assert len(m["seeds"]) == 10
-    assert set(m["seeds"][0]) == {"seed", "trans_rmse_m", "rot_rmse_deg", "converged",
-                                  "convergence_time_s", "failed"}
+    assert set(m["seeds"][0]) == {"seed", "success", "failed", "converged",
+                                  "convergence_time_s", "trans_rmse_m", "rot_rmse_deg",
+                                  "max_error_m", "final_error_m", "time_lost_s",
+                                  "time_lost_fraction", "relocalizations", "paper"}
+    assert m["rule"] == "robust" and m["summary"]["success_rate"] == 1.0
     for key in ("trans_rmse_m", "rot_rmse_deg", "convergence_time_s"):
         assert {"mean", "median", "std"} <= set(m["summary"][key])
     assert m["summary"]["trans_rmse_m"]["median"] < 0.08

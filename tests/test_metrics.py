@@ -1,4 +1,4 @@
-"""APE and the paper's convergence rules on hand-computed cases."""
+"""APE, the paper's convergence rule and the robust rule on hand-computed cases."""
 
 import math
 
@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ogm2pgbm_jax.errors import ParameterError
-from ogm2pgbm_jax.eval import ape_errors, convergence, localization_metrics, rmse, summary
+from ogm2pgbm_jax.eval import (ape_errors, convergence, localization_metrics,
+                               paper_convergence, rmse, summary)
 
 
 def test_ape_translation_and_rotation():
@@ -29,7 +30,7 @@ def test_rmse_with_mask():
     assert np.isnan(rmse(e, np.zeros((2, 3), bool))).all()
 
 
-def test_convergence_rules():
+def test_paper_convergence_rule():
     stamps = np.arange(0.0, 10.5, 1.0)  # 0 .. 10 s, 95 % = 9.5 s
     err = np.array([
         [3, 2, 1, 0.4, 0.6, 0.3, 0.2, 0.2, 0.2, 0.2, 0.2],  # converges at 3 s
@@ -38,13 +39,56 @@ def test_convergence_rules():
         [5] * 10 + [0.1],                                    # at 10 s: too late, failed
         [5] * 11,                                            # never
     ], float)
-    c = convergence(err, stamps, 0.5, 0.95)
+    c = paper_convergence(err, stamps, 0.5, 0.95)
     np.testing.assert_array_equal(c["index"], [3, 0, 9, 10, -1])
     np.testing.assert_array_equal(c["converged"], [True, True, True, True, False])
     np.testing.assert_allclose(c["convergence_time_s"], [3, 0, 9, 10, np.nan])
     np.testing.assert_array_equal(c["failed"], [False, False, False, True, True])
     # Exactly at the threshold counts (within 0.5 m).
-    assert convergence(np.array([[0.5]]), np.array([0.0]))["converged"][0]
+    assert paper_convergence(np.array([[0.5]]), np.array([0.0]))["converged"][0]
+
+
+def test_robust_rule_sees_a_lost_run():
+    t = np.arange(0.0, 30.0, 0.5)                        # 60 scans, 0.5 s apart
+    T = len(t)
+    runs = np.full((6, T), 0.1)
+    runs[0, :10] = 3.0                                   # converges at 5 s and stays
+    runs[1, 20:22] = 2.0                                 # 1 s excursion (< 2 s): converged at 0
+    runs[2, :4] = 3.0                                    # reaches 0.5 m at 2 s, then lost at
+    runs[2, 5:] = 4.0                                    # 2.5 s for good: the paper calls it
+    runs[3, 30:40] = 2.0                                 # converged; 5 s lost mid-run (10/60)
+    runs[4, -1] = 0.9                                    # ends lost (one scan)
+    runs[5, :] = np.nan                                  # no estimate at all
+    c = convergence(runs, t)
+    np.testing.assert_array_equal(c["index"], [10, 0, -1, 40, 0, -1])
+    np.testing.assert_array_equal(c["first_index"], [10, 0, 4, 0, 0, -1])
+    np.testing.assert_array_equal(c["converged"], [True, True, False, True, True, False])
+    np.testing.assert_allclose(c["convergence_time_s"], [5.0, 0.0, np.nan, 20.0, 0.0, np.nan])
+    np.testing.assert_array_equal(c["failed"], [False, False, True, True, True, True])
+    np.testing.assert_allclose(c["lost_fraction"], [0, 2 / 60, 55 / 56, 10 / 60, 1 / 60, 1])
+    np.testing.assert_allclose(c["time_lost_s"], [0, 1.0, 27.5, 5.0, 0.5, 30.0])
+    np.testing.assert_array_equal(c["ends_lost"], [False, False, True, False, True, True])
+    # The paper's rule on the same runs: only the one without any estimate fails.
+    np.testing.assert_array_equal(paper_convergence(runs, t)["failed"],
+                                  [False, False, False, False, False, True])
+
+
+def test_robust_rule_limits():
+    t = np.arange(0.0, 10.0, 1.0)
+    e = np.full(10, 0.1)
+    e[3:5] = 1.0                                          # a 2 s excursion: long, exactly
+    c = convergence(e[None], t, max_excursion_s=2.0, max_lost_fraction=0.5)
+    assert c["index"][0] == 5 and not c["failed"][0]
+    c = convergence(e[None], t, max_excursion_s=2.5, max_lost_fraction=0.5)
+    assert c["index"][0] == 0 and not c["failed"][0]
+    assert convergence(e[None], t, max_lost_fraction=0.19)["failed"][0]     # 2/10 lost
+    assert not convergence(e[None], t, max_lost_fraction=0.2)["failed"][0]
+    late = np.full(10, 5.0)
+    late[-1] = 0.1                                        # converges at 9 s of 9: after 95 %
+    assert convergence(late[None], t)["failed"][0]
+    for bad in ({"max_excursion_s": -1.0}, {"max_lost_fraction": 1.5}):
+        with pytest.raises(ParameterError, match=next(iter(bad))):
+            convergence(e[None], t, **bad)
 
 
 def test_localization_metrics_layout_and_values():
@@ -54,21 +98,49 @@ def test_localization_metrics_layout_and_values():
     est[0, :, 0] = [2.0, 0.3, 0.4, 0.0, 0.0]  # converges at 1 s; RMSE over stamps 1..4
     est[0, :, 2] = math.radians(2.0)
     est[1, :, 0] = 9.0                        # never
-    m = localization_metrics(stamps, est, gt)
+    m = localization_metrics(stamps, est, gt, relocalizations=np.array([[0, 1, 0, 0, 1],
+                                                                         [0] * 5], bool))
+    assert m["rule"] == "robust"
     s0, s1 = m["seeds"]
-    assert s0["seed"] == 0 and s0["converged"] and not s0["failed"]
+    assert s0["seed"] == 0 and s0["converged"] and not s0["failed"] and s0["success"]
     assert s0["convergence_time_s"] == 1.0
     assert s0["trans_rmse_m"] == pytest.approx(math.sqrt((0.09 + 0.16) / 4))
     assert s0["rot_rmse_deg"] == pytest.approx(2.0)
-    assert s1 == {"seed": 1, "trans_rmse_m": None, "rot_rmse_deg": None, "converged": False,
-                  "convergence_time_s": None, "failed": True}
+    assert s0["max_error_m"] == pytest.approx(0.4) and s0["final_error_m"] == 0.0
+    assert s0["time_lost_s"] == 0.0 and s0["relocalizations"] == 2
+    assert s0["paper"] == {"converged": True, "convergence_time_s": 1.0, "failed": False,
+                           "trans_rmse_m": s0["trans_rmse_m"],
+                           "rot_rmse_deg": pytest.approx(2.0)}
+    # A run that never converges keeps its RMSE over the whole run (it is not hidden).
+    assert s1["failed"] and not s1["success"] and not s1["converged"]
+    assert s1["trans_rmse_m"] == pytest.approx(9.0) and s1["max_error_m"] is None
+    assert s1["time_lost_fraction"] == 1.0 and s1["relocalizations"] == 0
+    assert s1["paper"]["trans_rmse_m"] is None and s1["paper"]["failed"]
     summ = m["summary"]
+    assert summ["success_rate"] == 0.5 and summ["num_failed"] == 1
     assert summ["trans_rmse_m"]["median"] == pytest.approx(s0["trans_rmse_m"])
-    assert summ["trans_rmse_m"]["count"] == 1 and summ["num_failed"] == 1
+    assert summ["trans_rmse_m"]["count"] == 1
+    assert summ["trans_rmse_m_all"]["count"] == 2
+    assert summ["trans_rmse_m_all"]["max"] == pytest.approx(9.0)
     assert summ["converged_fraction"] == 0.5 and summ["failed_fraction"] == 0.5
     assert summ["convergence_time_s_median_all"] is None  # half failed: the median is "never"
+    assert summ["paper"]["num_failed"] == 1 and summ["paper"]["trans_rmse_m"]["count"] == 1
     three = np.concatenate([est, est[:1]])
     assert localization_metrics(stamps, three, gt)["summary"]["convergence_time_s_median_all"] == 1.0
+    assert localization_metrics(stamps, three, gt)["seeds"][0]["relocalizations"] is None
+
+
+def test_a_run_lost_after_touching_the_threshold_fails_only_under_the_robust_rule():
+    stamps = np.arange(0.0, 20.0, 0.1)
+    gt = np.zeros((200, 3))
+    est = np.zeros((1, 200, 3))
+    est[0, :, 0] = np.where(np.arange(200) < 20, 0.1, 4.0)  # tracked 2 s, then 4 m off
+    m = localization_metrics(stamps, est, gt)
+    s = m["seeds"][0]
+    assert s["failed"] and not s["paper"]["failed"]
+    assert s["trans_rmse_m"] == pytest.approx(math.sqrt((20 * 0.01 + 180 * 16.0) / 200))
+    assert s["time_lost_fraction"] == pytest.approx(0.9)
+    assert m["summary"]["success_rate"] == 0.0 and m["summary"]["trans_rmse_m"]["count"] == 0
 
 
 def test_summary_skips_nan():

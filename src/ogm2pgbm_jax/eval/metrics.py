@@ -1,4 +1,5 @@
-"""Localization metrics: absolute pose error (evo's APE) and the paper's convergence rules.
+"""Localization metrics: absolute pose error (evo's APE), the paper's convergence rule and
+the robust rule that sees a lost robot.
 
 APE (Grupp, evo): for estimate ``P`` and reference ``Q`` at the same stamp, the error pose
 is ``E = Q^-1 P``; the translation error is ``|t(E)| = |t_P - t_Q|`` (metres) and the
@@ -6,20 +7,31 @@ rotation error the angle of ``E``, ``|wrap(yaw_P - yaw_Q)|`` in the plane (repor
 degrees).  ``RMSE = sqrt(mean(e^2))``.  No alignment: localization happens in the known map
 frame.
 
-Convergence (the paper, after Zimmerman et al. 2022): a run has *converged* at the first
-stamp where its translation error is at most ``threshold`` (0.5 m); it *failed* if that
-does not happen within the first ``horizon`` (95 %) of the sequence's duration.  The RMSE
-of a run is taken over the converged part (from the convergence stamp on); a run that
-never converges has NaN errors.  Convergence time is measured from the first stamp.  The
-summary gives statistics over the runs that have a value, and the median convergence time
-over all runs with failed ones counted as infinite (None when half or more fail).
+Two convergence rules, side by side in every ``metrics.json``:
 
-Everything is vectorised over leading (seed) axes and works on numpy arrays; the summary
-statistics skip NaN (a run without a value).
+* **the paper's** (:func:`paper_convergence`, after Zimmerman et al. 2022): a run has
+  converged at the first stamp where its translation error is at most ``threshold``
+  (0.5 m); it failed if that does not happen within the first ``horizon`` (95 %) of the
+  sequence.  A run that is lost one second after touching 0.5 m counts as converged.
+* **the robust rule** (:func:`convergence`, the default): a run converges at the first stamp
+  from which its error *stays* within ``threshold``, excursions shorter than
+  ``max_excursion_s`` (2 s) allowed; it **failed** if it never does (or only after
+  ``horizon``), if more than ``max_lost_fraction`` (5 %) of its scans after it first came
+  within ``threshold`` are farther than that, or if its last pose is farther.
+
+Per run: RMSE from the (robust) convergence stamp on -- for a run that never converges from
+the first stamp within ``threshold``, or over the whole run if there is none, so that a lost
+run has a large RMSE rather than none --, the largest error after convergence, the time lost
+(seconds and fraction of the scans after the first stamp within ``threshold``) and the
+relocalizations when the method reports them.  Per cell: the success rate, the RMSE over the
+successful runs and over all runs, and the paper's numbers beside them.
+
+Everything works on numpy arrays with leading (seed) axes; the summary statistics skip NaN.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -58,22 +70,16 @@ def rmse(errors: Any, mask: Any = None, axis: int = -1) -> np.ndarray:
         return np.where(n > 0, np.sqrt(s / np.maximum(n, 1)), np.nan)
 
 
-def convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5,
-                horizon: float = 0.95) -> dict[str, np.ndarray]:
-    """The paper's convergence rules for translation errors ``(..., T)`` at ``stamps`` (T,).
+def paper_convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5,
+                      horizon: float = 0.95) -> dict[str, np.ndarray]:
+    """The paper's convergence rule for translation errors ``(..., T)`` at ``stamps`` (T,).
 
     Returns:
-        dict of arrays over the leading axes: ``index`` (int, first converged stamp, -1 if
-        never), ``converged`` (bool: converged at all), ``convergence_time_s`` (float, NaN
+        dict of arrays over the leading axes: ``index`` (int, first stamp within
+        ``threshold``, -1 if never), ``converged`` (bool), ``convergence_time_s`` (float, NaN
         if never), ``failed`` (bool: not converged within ``horizon`` of the duration).
     """
-    e = np.asarray(trans_errors, np.float64)
-    t = np.asarray(stamps, np.float64).reshape(-1)
-    if e.shape[-1] != t.shape[0] or t.shape[0] == 0:
-        raise ParameterError(f"errors {e.shape} and stamps {t.shape} differ in length")
-    if not (threshold > 0 and 0 < horizon <= 1):
-        raise ParameterError(f"threshold must be > 0 m and horizon in (0, 1], got {threshold!r}, "
-                             f"{horizon!r}")
+    e, t = _check_rule(trans_errors, stamps, threshold, horizon)
     ok = e <= threshold
     any_ok = ok.any(axis=-1)
     index = np.where(any_ok, ok.argmax(axis=-1), -1)
@@ -81,6 +87,92 @@ def convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5,
     limit = horizon * (t[-1] - t[0])
     failed = ~any_ok | (time_s > limit + 1e-9)
     return {"index": index, "converged": any_ok, "convergence_time_s": time_s, "failed": failed}
+
+
+def _check_rule(trans_errors, stamps, threshold, horizon, *extra):
+    e = np.asarray(trans_errors, np.float64)
+    t = np.asarray(stamps, np.float64).reshape(-1)
+    if e.shape[-1:] != t.shape or t.shape[0] == 0:
+        raise ParameterError(f"errors {e.shape} and stamps {t.shape} differ in length")
+    if not (threshold > 0 and 0 < horizon <= 1):
+        raise ParameterError(f"threshold must be > 0 m and horizon in (0, 1], got {threshold!r}, "
+                             f"{horizon!r}")
+    for name, v, lo, hi in extra:
+        if not (isinstance(v, (int, float)) and lo <= v <= hi):
+            raise ParameterError(f"{name} must be in [{lo:g}, {hi:g}], got {v!r}")
+    return e, t
+
+
+def _scan_durations(t: np.ndarray) -> np.ndarray:
+    """(T,) seconds each scan stands for: the gap to the next one (the last repeats the
+    median gap; a single scan stands for 0 s)."""
+    if t.size < 2:
+        return np.zeros_like(t)
+    d = np.diff(t)
+    return np.r_[d, np.median(d)]
+
+
+def convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5, horizon: float = 0.95,
+                max_excursion_s: float = 2.0, max_lost_fraction: float = 0.05
+                ) -> dict[str, np.ndarray]:
+    """The robust convergence rule for translation errors ``(..., T)`` at ``stamps`` (T,).
+
+    A stretch of consecutive scans farther than ``threshold`` is an *excursion*; it lasts
+    from its first scan to the next scan within ``threshold`` (to the last stamp when none
+    follows).  The run converges at the first scan within ``threshold`` after its last
+    excursion of ``max_excursion_s`` or longer (at its first scan within ``threshold`` when
+    there is none).
+
+    Returns:
+        dict of arrays over the leading axes: ``index`` (int, convergence scan, -1 if never),
+        ``converged`` (bool), ``convergence_time_s`` (NaN if never), ``failed`` (bool: never
+        converged or only after ``horizon`` of the duration, more than ``max_lost_fraction``
+        of the scans after ``first_index`` beyond ``threshold``, or the last scan beyond
+        it), ``first_index`` (first scan within ``threshold``, -1 if none), ``lost_fraction``
+        (share of the scans from ``first_index`` on beyond ``threshold``; 1 if none),
+        ``time_lost_s`` (seconds of those scans; the whole duration if none),
+        ``ends_lost`` (bool, the last scan is beyond ``threshold``).
+    """
+    e, t = _check_rule(trans_errors, stamps, threshold, horizon,
+                       ("max_excursion_s", max_excursion_s, 0.0, math.inf),
+                       ("max_lost_fraction", max_lost_fraction, 0.0, 1.0))
+    lead = e.shape[:-1]
+    flat = e.reshape(-1, e.shape[-1])
+    n, T = flat.shape
+    dur = _scan_durations(t)
+    index = np.full(n, -1, np.int64)
+    first = np.full(n, -1, np.int64)
+    lost = np.ones(n)
+    lost_s = np.full(n, float(dur.sum()))
+    for i in range(n):
+        bad = ~(flat[i] <= threshold)          # NaN counts as lost
+        good = np.flatnonzero(~bad)
+        if good.size == 0:
+            continue
+        first[i] = good[0]
+        after = bad[good[0]:]
+        lost[i] = after.mean()
+        lost_s[i] = float(dur[good[0]:][after].sum())
+        # Excursions: starts where bad begins, ends at the next good scan (or T - 1).
+        edges = np.diff(np.r_[0, bad.astype(np.int8), 0])
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        end_t = np.where(stops < T, t[np.minimum(stops, T - 1)], t[-1])
+        long_ = (end_t - t[starts]) >= max_excursion_s
+        if long_.any():
+            last_stop = stops[long_][-1]
+            later = good[good >= last_stop]
+            index[i] = later[0] if later.size else -1
+        else:
+            index[i] = good[0]
+    converged = index >= 0
+    time_s = np.where(converged, t[np.maximum(index, 0)] - t[0], np.nan)
+    ends_lost = ~(flat[:, -1] <= threshold)
+    failed = ~converged | (time_s > horizon * (t[-1] - t[0]) + 1e-9) \
+        | (lost > max_lost_fraction + 1e-12) | ends_lost
+    out = {"index": index, "converged": converged, "convergence_time_s": time_s,
+           "failed": failed, "first_index": first, "lost_fraction": lost,
+           "time_lost_s": lost_s, "ends_lost": ends_lost}
+    return {k: v.reshape(lead) for k, v in out.items()}
 
 
 def summary(values: Any) -> dict[str, float | None]:
@@ -93,54 +185,124 @@ def summary(values: Any) -> dict[str, float | None]:
             "min": float(v.min()), "max": float(v.max()), "count": int(v.size)}
 
 
+def _num(x) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _median_time_all(time_s: np.ndarray, failed: np.ndarray) -> float | None:
+    # Median over all runs with the failed ones counted as never converging: unlike the
+    # median over the converged runs, it does not favour a method that converges only on
+    # its easy runs.
+    if time_s.size == 0:
+        return None
+    return _num(np.median(np.where(failed, np.inf, time_s)))
+
+
 def localization_metrics(stamps: Any, estimates: Any, reference: Any, threshold: float = 0.5,
-                         horizon: float = 0.95) -> dict[str, Any]:
+                         horizon: float = 0.95, relocalizations: Any = None,
+                         max_excursion_s: float = 2.0, max_lost_fraction: float = 0.05
+                         ) -> dict[str, Any]:
     """Per-seed and summary metrics of runs ``(S, T, 3)`` against ``reference`` (T, 3).
 
+    Args:
+        relocalizations: (S,) counts (or (S, T) flags) of the method's relocalizations, or
+            None when it reports none.
+        others: the two rules' parameters (:func:`convergence`, :func:`paper_convergence`).
+
     Returns:
-        ``{"seeds": [{"seed", "trans_rmse_m", "rot_rmse_deg", "converged",
-        "convergence_time_s", "failed"}, ...], "summary": {...}}`` (the ``metrics.json``
-        layout; NaN becomes None).
+        the ``metrics.json`` layout (NaN becomes None)::
+
+            {"rule": "robust", "threshold_m", "horizon", "max_excursion_s",
+             "max_lost_fraction",
+             "seeds": [{"seed", "success", "failed", "converged", "convergence_time_s",
+                        "trans_rmse_m", "rot_rmse_deg", "max_error_m", "final_error_m",
+                        "time_lost_s", "time_lost_fraction", "relocalizations",
+                        "paper": {"converged", "convergence_time_s", "failed",
+                                  "trans_rmse_m", "rot_rmse_deg"}}, ...],
+             "summary": {"success_rate", "num_failed", "failed_fraction",
+                         "converged_fraction", "trans_rmse_m" (successful runs),
+                         "trans_rmse_m_all", "rot_rmse_deg", "rot_rmse_deg_all",
+                         "max_error_m", "time_lost_fraction", "convergence_time_s",
+                         "convergence_time_s_median_all", "relocalizations",
+                         "paper": {the paper's rule: "trans_rmse_m", "rot_rmse_deg" over
+                                   its converged runs, "convergence_time_s",
+                                   "convergence_time_s_median_all", "converged_fraction",
+                                   "failed_fraction", "num_failed"}}}
     """
     est = np.asarray(estimates, np.float64)
     if est.ndim == 2:
         est = est[None]
     trans, rot = ape_errors(est, reference)
-    conv = convergence(trans, stamps, threshold, horizon)
-    t_idx = np.arange(trans.shape[-1])
-    part = (conv["index"][:, None] >= 0) & (t_idx[None, :] >= conv["index"][:, None])
-    t_rmse = rmse(trans, part)
-    r_rmse = rmse(rot, part)
-
-    def num(x):
-        x = float(x)
-        return x if np.isfinite(x) else None
-
+    n, T = trans.shape
+    paper = paper_convergence(trans, stamps, threshold, horizon)
+    conv = convergence(trans, stamps, threshold, horizon, max_excursion_s, max_lost_fraction)
+    t_idx = np.arange(T)[None, :]
+    p_part = (paper["index"][:, None] >= 0) & (t_idx >= paper["index"][:, None])
+    # The robust RMSE is over the converged part; a run that never converges is measured
+    # from its first scan within the threshold (or over all its scans): never hidden.
+    frm = np.where(conv["index"] >= 0, conv["index"], np.maximum(conv["first_index"], 0))
+    part = t_idx >= frm[:, None]
+    t_rmse, r_rmse = rmse(trans, part), rmse(rot, part)
+    max_err = np.where(conv["converged"], np.where(part, trans, -np.inf).max(-1), np.nan)
+    pt_rmse, pr_rmse = rmse(trans, p_part), rmse(rot, p_part)
+    if relocalizations is None:
+        reloc = [None] * n
+    else:
+        r = np.asarray(relocalizations)
+        r = r.reshape(n, -1).sum(-1) if r.ndim == 2 else r.reshape(n)
+        reloc = [int(v) for v in r]
+    success = ~conv["failed"]
     seeds = [
-        {"seed": i, "trans_rmse_m": num(t_rmse[i]), "rot_rmse_deg": num(r_rmse[i]),
+        {"seed": i, "success": bool(success[i]), "failed": bool(conv["failed"][i]),
          "converged": bool(conv["converged"][i]),
-         "convergence_time_s": num(conv["convergence_time_s"][i]),
-         "failed": bool(conv["failed"][i])}
-        for i in range(est.shape[0])
+         "convergence_time_s": _num(conv["convergence_time_s"][i]),
+         "trans_rmse_m": _num(t_rmse[i]), "rot_rmse_deg": _num(r_rmse[i]),
+         "max_error_m": _num(max_err[i]), "final_error_m": _num(trans[i, -1]),
+         "time_lost_s": _num(conv["time_lost_s"][i]),
+         "time_lost_fraction": _num(conv["lost_fraction"][i]),
+         "relocalizations": reloc[i],
+         "paper": {"converged": bool(paper["converged"][i]),
+                   "convergence_time_s": _num(paper["convergence_time_s"][i]),
+                   "failed": bool(paper["failed"][i]),
+                   "trans_rmse_m": _num(pt_rmse[i]), "rot_rmse_deg": _num(pr_rmse[i])}}
+        for i in range(n)
     ]
-    n = est.shape[0]
-    # Median over all runs with the failed ones counted as never converging: unlike the
-    # median over the converged runs, it does not favour a method that converges only on
-    # its easy runs.
-    t_all = np.where(conv["failed"], np.inf, conv["convergence_time_s"])
-    med_all = float(np.median(t_all)) if n else float("nan")
+    ok = lambda a: np.where(success, a, np.nan)
+    frac = lambda m: float(np.mean(m)) if n else None
     return {
+        "rule": "robust",
         "threshold_m": threshold,
         "horizon": horizon,
+        "max_excursion_s": max_excursion_s,
+        "max_lost_fraction": max_lost_fraction,
         "seeds": seeds,
         "summary": {
-            "trans_rmse_m": summary(t_rmse),
-            "rot_rmse_deg": summary(r_rmse),
-            "convergence_time_s": summary(conv["convergence_time_s"]),
-            "convergence_time_s_median_all": num(med_all),
-            "converged_fraction": float(conv["converged"].mean()) if n else None,
-            "failed_fraction": float(conv["failed"].mean()) if n else None,
+            "success_rate": frac(success),
             "num_failed": int(conv["failed"].sum()),
+            "failed_fraction": frac(conv["failed"]),
+            "converged_fraction": frac(conv["converged"]),
+            "trans_rmse_m": summary(ok(t_rmse)),
+            "trans_rmse_m_all": summary(t_rmse),
+            "rot_rmse_deg": summary(ok(r_rmse)),
+            "rot_rmse_deg_all": summary(r_rmse),
+            "max_error_m": summary(ok(max_err)),
+            "time_lost_fraction": summary(conv["lost_fraction"]),
+            "convergence_time_s": summary(ok(conv["convergence_time_s"])),
+            "convergence_time_s_median_all": _median_time_all(conv["convergence_time_s"],
+                                                              conv["failed"]),
+            "relocalizations": None if relocalizations is None
+            else summary(np.asarray(reloc, np.float64)),
+            "paper": {
+                "trans_rmse_m": summary(pt_rmse),
+                "rot_rmse_deg": summary(pr_rmse),
+                "convergence_time_s": summary(paper["convergence_time_s"]),
+                "convergence_time_s_median_all": _median_time_all(
+                    paper["convergence_time_s"], paper["failed"]),
+                "converged_fraction": frac(paper["converged"]),
+                "failed_fraction": frac(paper["failed"]),
+                "num_failed": int(paper["failed"].sum()),
+            },
         },
     }
 

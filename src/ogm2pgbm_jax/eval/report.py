@@ -1,12 +1,17 @@
 """Tables (Markdown, CSV, LaTeX) and figures of a ``reproduce`` run.
 
-* Table 1 (the paper's layout): translational RMSE (cm) / rotational RMSE (deg) of the
-  absolute pose error per method and sequence, mean +- std over the seeds that converged,
-  and the number of failed seeds (not within 0.5 m in the first 95 % of the sequence);
-  pose tracking for AMCL, GMCL and GBL, and GMCL+GBL after its global localization.
-* Convergence table: global localization (AMCL, GMCL, GMCL+GBL), median convergence time
-  over all seeds (failed seeds count as never: "-" when half or more fail), mean +- std over
-  the converged seeds, failures.
+Every table comes twice, under the robust rule (the default, :func:`~.metrics.convergence`:
+a run that is lost for more than 5 % of its scans after first reaching 0.5 m, or that ends
+lost, has failed) and under the paper's rule (:func:`~.metrics.paper_convergence`: within
+0.5 m once in the first 95 % of the sequence), so a lost run is never hidden in a mean:
+
+* Table 1, pose tracking (AMCL, GMCL, GBL): translational RMSE (cm) / rotational RMSE (deg)
+  of the absolute pose error, median over the successful runs, the success rate next to it
+  and, where runs failed, the median over all runs.  Paper's rule: mean +- std over the
+  converged seeds and the failed ones.
+* Table 2, global localization (AMCL, GMCL, GMCL+GBL): median convergence time over all
+  runs (a failed run never converges; "-" when half or more fail), success rate, RMSE of
+  the successful runs and of all runs.  Paper's rule: the same with its convergence.
 * Figures: box plot of the translational errors per method and sequence, bar chart of the
   convergence times, trajectory plots over the map.
 """
@@ -24,13 +29,14 @@ from .._fileio import atomic_write, write_text_atomic
 
 LABELS = {"amcl": "AMCL", "gmcl": "GMCL", "gbl": "GBL", "gmcl+gbl": "GMCL+GBL"}
 COLORS = {"amcl": "C0", "gmcl": "C1", "gbl": "C2", "gmcl+gbl": "C3"}
-TABLE1 = (("amcl", "tracking"), ("gmcl", "tracking"), ("gbl", "tracking"),
-          ("gmcl+gbl", "global"))
+TABLE1 = (("amcl", "tracking"), ("gmcl", "tracking"), ("gbl", "tracking"))
 GLOBAL = (("amcl", "global"), ("gmcl", "global"), ("gmcl+gbl", "global"))
+#: The methods whose trajectories are drawn (pose tracking, and GMCL+GBL once converged).
+TRAJECTORIES = TABLE1 + (("gmcl+gbl", "global"),)
 
 
 def _row_label(method: str, mode: str) -> str:
-    return LABELS[method] + (" (global)" if method == "gmcl+gbl" else "")
+    return LABELS[method] + (" (global)" if mode == "global" else "")
 
 
 def _index(cells: list[dict[str, Any]]) -> dict[tuple[str, str, str], dict[str, Any]]:
@@ -41,6 +47,14 @@ def _pm(mean, std, scale=1.0, digits=2) -> str:
     if mean is None:
         return "-"
     return f"{mean * scale:.{digits}f} ± {(std or 0.0) * scale:.{digits}f}"
+
+
+def _med(st: dict[str, Any], scale: float = 1.0, digits: int = 2) -> str:
+    return "-" if st is None or st["median"] is None else f"{st['median'] * scale:.{digits}f}"
+
+
+def _success(sm: dict[str, Any], n: int) -> str:
+    return f"{n - sm['num_failed']}/{n} ok"
 
 
 def throughput(cells: list[dict[str, Any]]) -> dict[str, Any]:
@@ -60,42 +74,83 @@ def throughput(cells: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _table1_text(sm: dict[str, Any], n: int, f: int) -> str:
+def _table1_text(sm: dict[str, Any], n: int) -> str:
+    """Robust rule: median RMSE of the successful runs, success rate, median of all runs."""
+    ok = n - sm["num_failed"]
+    head = "failed" if ok == 0 else f"{_med(sm['trans_rmse_m'], 100)} / {_med(sm['rot_rmse_deg'])}"
+    tail = f" (all {_med(sm['trans_rmse_m_all'], 100)} cm)" if ok < n else ""
+    return f"{head} [{_success(sm, n)}]{tail}"
+
+
+def _table1_paper_text(sm: dict[str, Any], n: int) -> str:
+    p = sm["paper"]
+    f = p["num_failed"]
     if f == n:
         return f"failed ({f}/{n})"
-    t, r = sm["trans_rmse_m"], sm["rot_rmse_deg"]
+    t, r = p["trans_rmse_m"], p["rot_rmse_deg"]
     return f"{_pm(t['mean'], t['std'], 100)} / {_pm(r['mean'], r['std'])}" \
         + (f" ({f}/{n} failed)" if f else "")
 
 
-def _convergence_text(sm: dict[str, Any], n: int, f: int) -> str:
+def _convergence_text(sm: dict[str, Any], n: int) -> str:
     med = sm["convergence_time_s_median_all"]
-    ct = sm["convergence_time_s"]
+    ok = n - sm["num_failed"]
+    rm = f"{_med(sm['trans_rmse_m'], 100)} cm" if ok else "-"
+    tail = f", all {_med(sm['trans_rmse_m_all'], 100)} cm" if ok < n else ""
+    return ("-" if med is None else f"{med:.1f} s") + f" [{_success(sm, n)}], RMSE {rm}{tail}"
+
+
+def _convergence_paper_text(sm: dict[str, Any], n: int) -> str:
+    p = sm["paper"]
+    med, ct, f = p["convergence_time_s_median_all"], p["convergence_time_s"], p["num_failed"]
+    t = p["trans_rmse_m"]
     return ("-" if med is None else f"{med:.1f} s") \
         + (f" ({_pm(ct['mean'], ct['std'], 1, 1)})" if ct["mean"] is not None else "") \
-        + f", {f}/{n} failed"
+        + f", {f}/{n} failed" + (f", RMSE {_pm(t['mean'], t['std'], 100)} cm"
+                                 if t["mean"] is not None else "")
 
 
-def table_rows(results: dict[str, Any]) -> tuple[list[str], list[list[str]], list[list[str]]]:
-    """``(sequences, table1_rows, convergence_rows)`` as text cells."""
+#: (title, jobs, cell text) of the four tables, in the order they are printed.
+TABLES = (
+    ("Table 1. Pose tracking: translational RMSE [cm] / rotational RMSE [deg] of the absolute "
+     "pose error, median over the successful runs [successful/all] (median over all runs where "
+     "some failed). A run succeeds when, after first coming within 0.5 m, it is farther than "
+     "0.5 m for at most 5 % of its scans and ends within 0.5 m; its RMSE is taken from the "
+     "first stamp from which the error stays within 0.5 m (excursions under 2 s allowed).",
+     TABLE1, _table1_text),
+    ("Table 1 (the paper's rule). The same runs, mean ± std over the seeds that came within "
+     "0.5 m once in the first 95 % of the sequence, RMSE from then on; failures = the others.",
+     TABLE1, _table1_paper_text),
+    ("Table 2. Global localization: median convergence time over all runs (a failed run never "
+     "converges; '-' when half or more fail) [successful/all], translational RMSE of the "
+     "successful runs (and of all runs where some failed); rules as in Table 1.",
+     GLOBAL, _convergence_text),
+    ("Table 2 (the paper's rule). Median convergence time over all seeds (mean ± std over the "
+     "converged seeds), failures, translational RMSE mean ± std over the converged seeds.",
+     GLOBAL, _convergence_paper_text),
+)
+
+
+def table_rows(results: dict[str, Any]) -> tuple[list[str], list[tuple[str, list[list[str]]]]]:
+    """``(sequences, [(title, rows), ...])`` of :data:`TABLES` as text cells (tables without
+    a row are left out)."""
     idx = _index(results["cells"])
     seqs = list(results["sequences"])
-
-    def rows(jobs, label, text):
-        out = []
+    out = []
+    for title, jobs, text in TABLES:
+        rows = []
         for m, mode in jobs:
             if not any((m, mode, s) in idx for s in seqs):
                 continue
-            row = [label(m, mode)]
+            row = [_row_label(m, mode) if mode == "tracking" or m == "gmcl+gbl" else LABELS[m]]
             for s in seqs:
                 c = idx.get((m, mode, s))
-                row.append("skipped" if c is None else text(
-                    c["metrics"]["summary"], c["num_seeds"], c["metrics"]["summary"]["num_failed"]))
-            out.append(row)
-        return out
-
-    return (seqs, rows(TABLE1, _row_label, _table1_text),
-            rows(GLOBAL, lambda m, mode: LABELS[m], _convergence_text))
+                row.append("skipped" if c is None else text(c["metrics"]["summary"],
+                                                            c["num_seeds"]))
+            rows.append(row)
+        if rows:
+            out.append((title, rows))
+    return seqs, out
 
 
 def _md(header: list[str], rows: list[list[str]]) -> str:
@@ -105,22 +160,15 @@ def _md(header: list[str], rows: list[list[str]]) -> str:
 
 
 def markdown(results: dict[str, Any]) -> str:
-    seqs, t1, conv = table_rows(results)
+    seqs, tables = table_rows(results)
     cfg = results["config"]
     prov = results["provenance"]
-    head = (f"Building: {results['building']['name']}. Seeds: {cfg['seeds']} per particle filter "
-            f"(GBL: {cfg['gbl_starts']} perturbed starts), sequences of {cfg['duration']:g} s. "
-            f"ogm2pgbm_jax {prov['version']} (git {str(prov['git_revision'])[:10]}), "
-            f"JAX {prov['jax']} on {prov['num_devices']} x {prov['device_kind']}.\n\n")
-    out = head + ("**Table 1. Pose tracking: translational RMSE [cm] / rotational RMSE [deg] of "
-                  "the absolute pose error, mean ± std over the converged seeds; failures = "
-                  "seeds not within 0.5 m in the first 95 % of the sequence.**\n\n")
-    out += _md(["method"] + seqs, t1)
-    if conv:
-        out += ("\n**Table 2. Global localization: median convergence time over all seeds "
-                "(failed = never; '-' when half or more fail), (mean ± std over the converged "
-                "seeds), failures.**\n\n")
-        out += _md(["method"] + seqs, conv)
+    out = (f"Building: {results['building']['name']}. Seeds: {cfg['seeds']} per particle filter "
+           f"(GBL: {cfg['gbl_starts']} perturbed starts), sequences of {cfg['duration']:g} s. "
+           f"ogm2pgbm_jax {prov['version']} (git {str(prov['git_revision'])[:10]}), "
+           f"JAX {prov['jax']} on {prov['num_devices']} x {prov['device_kind']}.\n")
+    for title, rows in tables:
+        out += f"\n**{title}**\n\n" + _md(["method"] + seqs, rows)
     if results.get("skipped"):
         out += "\n" + "".join(f"- {LABELS[m]} skipped: {why}\n"
                               for m, why in results["skipped"].items())
@@ -128,49 +176,54 @@ def markdown(results: dict[str, Any]) -> str:
 
 
 def csv_text(results: dict[str, Any]) -> str:
+    """One row per cell, rule and quantity (``rule`` robust or paper; ``runs`` the runs the
+    statistics are over: successful, all or converged)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["table", "method", "mode", "sequence", "quantity", "unit", "mean", "std",
-                "median", "min", "max", "count", "failed", "seeds"])
+    w.writerow(["table", "rule", "method", "mode", "sequence", "quantity", "unit", "runs",
+                "mean", "std", "median", "min", "max", "count", "failed", "seeds"])
 
     def num(v, scale=1.0):
         return "" if v is None else f"{v * scale:.6g}"
 
     for c in results["cells"]:
         sm = c["metrics"]["summary"]
-        table = "table1" if (c["method"], c["mode"]) in TABLE1 else "other"
-        rows = [(table, "trans_rmse", "cm", sm["trans_rmse_m"], 100.0),
-                (table, "rot_rmse", "deg", sm["rot_rmse_deg"], 1.0)]
+        p = sm["paper"]
+        table = "table1" if (c["method"], c["mode"]) in TABLE1 else "table2"
+        rows = [("robust", "trans_rmse", "cm", "successful", sm["trans_rmse_m"], 100.0),
+                ("robust", "trans_rmse", "cm", "all", sm["trans_rmse_m_all"], 100.0),
+                ("robust", "rot_rmse", "deg", "successful", sm["rot_rmse_deg"], 1.0),
+                ("robust", "rot_rmse", "deg", "all", sm["rot_rmse_deg_all"], 1.0),
+                ("paper", "trans_rmse", "cm", "converged", p["trans_rmse_m"], 100.0),
+                ("paper", "rot_rmse", "deg", "converged", p["rot_rmse_deg"], 1.0)]
         if c["mode"] == "global":
-            rows.append(("convergence", "convergence_time", "s", sm["convergence_time_s"], 1.0))
-        for tab, q, unit, st, scale in rows:
-            w.writerow([tab, c["method"], c["mode"], c["sequence"], q, unit,
+            rows += [("robust", "convergence_time", "s", "successful", sm["convergence_time_s"],
+                      1.0),
+                     ("paper", "convergence_time", "s", "converged", p["convergence_time_s"], 1.0)]
+        for rule, q, unit, runs, st, scale in rows:
+            w.writerow([table, rule, c["method"], c["mode"], c["sequence"], q, unit, runs,
                         num(st["mean"], scale), num(st["std"], scale), num(st["median"], scale),
                         num(st["min"], scale), num(st["max"], scale), st["count"],
-                        sm["num_failed"], c["num_seeds"]])
+                        sm["num_failed"] if rule == "robust" else p["num_failed"],
+                        c["num_seeds"]])
     return buf.getvalue()
 
 
 def latex(results: dict[str, Any]) -> str:
-    seqs, t1, conv = table_rows(results)
+    seqs, tables = table_rows(results)
 
     def tex(s: str) -> str:
         return s.replace("±", r"$\pm$").replace("%", r"\%").replace("_", r"\_")
 
     def tab(caption: str, rows: list[list[str]]) -> str:
         lines = [r"\begin{table}[t]", r"\centering", r"\small",
-                 r"\caption{" + caption + "}", r"\begin{tabular}{l" + "c" * len(seqs) + "}",
+                 r"\caption{" + tex(caption) + "}", r"\begin{tabular}{l" + "c" * len(seqs) + "}",
                  r"\hline", "method & " + " & ".join(seqs) + r" \\", r"\hline"]
         lines += [" & ".join(tex(x) for x in r) + r" \\" for r in rows]
         lines += [r"\hline", r"\end{tabular}", r"\end{table}"]
         return "\n".join(lines) + "\n"
 
-    out = tab("Pose tracking: translational RMSE [cm] / rotational RMSE [deg], mean $\\pm$ std "
-              "over converged seeds, failures.", t1)
-    if conv:
-        out += "\n" + tab("Global localization: median convergence time [s] (mean $\\pm$ std "
-                          "over converged seeds), failures.", conv)
-    return out
+    return "\n".join(tab(title, rows) for title, rows in tables)
 
 
 # --------------------------------------------------------------------------------------
@@ -194,7 +247,7 @@ def boxplot(cells: list[dict[str, Any]], seqs: list[str], path: Path) -> None:
     """Translational APE per pose (converged part, all seeds pooled), cm, per method x sequence."""
     plt = _plt()
     idx = _index(cells)
-    rows = [(m, mode) for m, mode in TABLE1 if any((m, mode, s) in idx for s in seqs)]
+    rows = [(m, mode) for m, mode in TRAJECTORIES if any((m, mode, s) in idx for s in seqs)]
     fig, ax = plt.subplots(figsize=(max(7, 1.6 * len(seqs) * max(len(rows), 1) / 2.5), 4.5))
     width = 0.8 / max(len(rows), 1)
     for k, (m, mode) in enumerate(rows):
@@ -311,7 +364,7 @@ def trajectories(cells: list[dict[str, Any]], seqs: dict[str, Any], grid: Any,
         ax.imshow(img, cmap="gray", origin="lower", vmin=0, vmax=1, extent=extent)
         gt = sequence_arrays(seqs[s]).ground_truth
         ax.plot(gt[:, 0], gt[:, 1], "k-", lw=1.6, label="ground truth")
-        for m, mode in TABLE1:
+        for m, mode in TRAJECTORIES:
             c = idx.get((m, mode, s))
             if c is None:
                 continue

@@ -613,7 +613,7 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
 
     from .._fileio import write_text_atomic
     from . import report
-    from .metrics import ape_errors, localization_metrics
+    from .metrics import ape_errors, convergence, localization_metrics
 
     t_start = time.perf_counter()
     out = Path(out)
@@ -709,9 +709,7 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
             met = localization_metrics(arr.stamps, jr.poses, arr.ground_truth, cfg.threshold,
                                        cfg.horizon)
             trans, _ = ape_errors(jr.poses, arr.ground_truth)
-            conv_idx = np.array([-1 if not r["converged"] else
-                                 int(np.argmax(trans[i] <= cfg.threshold))
-                                 for i, r in enumerate(met["seeds"])])
+            conv_idx = convergence(trans, arr.stamps, cfg.threshold, cfg.horizon)["index"]
             sensor_s = float(arr.stamps[-1] - arr.stamps[0]) if len(arr.stamps) > 1 else 0.0
             cells.append({
                 "method": m, "mode": mode, "sequence": s, "cell_key": jr.key,

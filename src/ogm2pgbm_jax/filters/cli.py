@@ -240,11 +240,13 @@ def _cmd_localize(args: argparse.Namespace) -> int:
     if "summary" in out:
         s = out["summary"]
         fmt = lambda v, scale=1.0, d=2: "-" if v is None else f"{v * scale:.{d}f}"
-        print(f"{out['method']} on {out['sequence']}: {out['num_seeds']} seeds, "
-              f"RMSE {fmt(s['trans_rmse_m']['median'], 100)} cm / "
-              f"{fmt(s['rot_rmse_deg']['median'])} deg (median), convergence "
-              f"{fmt(s['convergence_time_s']['median'], 1, 1)} s (median), "
-              f"{s['num_failed']} failed")
+        n = out["num_seeds"]
+        print(f"{out['method']} on {out['sequence']}: {n - s['num_failed']}/{n} runs "
+              f"successful; RMSE {fmt(s['trans_rmse_m']['median'], 100)} cm / "
+              f"{fmt(s['rot_rmse_deg']['median'])} deg (median of the successful), "
+              f"{fmt(s['trans_rmse_m_all']['median'], 100)} cm (median of all); convergence "
+              f"{fmt(s['convergence_time_s']['median'], 1, 1)} s (median); "
+              f"paper's rule: {s['paper']['num_failed']} failed")
     print(f"wrote {args.output}/: metrics.json, {len(out['settings']['trajectories'])} TUM "
           "trajectories")
     return 0

@@ -184,7 +184,9 @@ class RunResult:
 
         if self.ground_truth is None:
             raise ParameterError(f"sequence {self.sequence!r} has no ground truth to score against")
-        out = localization_metrics(self.stamps, self.poses, self.ground_truth, threshold, horizon)
+        reloc = getattr(self.info, "relocalized", None)    # GBL: (S, T) flags
+        out = localization_metrics(self.stamps, self.poses, self.ground_truth, threshold, horizon,
+                                   relocalizations=reloc)
         return {"method": self.method, "sequence": self.sequence, "num_seeds": self.num_seeds,
                 "global_localization": self.global_localization, **out}
 

@@ -38,5 +38,14 @@ reloc_xy: 0.3
 reloc_yaw_deg: 10.0
 reloc_points: 90
 reloc_top: 32
-handoff_check: 1.5      # gmcl+gbl: start at the global search's pose when it scores 1.5x better
-reloc_check: 1.3        # a lost start jumps to the global pose only when it scores 1.3x better
+handoff_check: 1.5      # gmcl+gbl: start at the global search's pose when it explains the
+                        # newest reloc_window nodes 1.5x better than the handed-off pose
+reloc_check: 1.3        # after an alarm, the global pose is a candidate when it explains the
+                        # newest reloc_window nodes 1.3x better than the tracked pose
+reloc_window: 6         # ... both scored on the newest 6 nodes (scans placed by the odometry)
+reloc_same_xy: 0.5      # a global pose this close to the tracked one is the tracked one
+reloc_same_yaw_deg: 15.0
+verify_nodes: 15        # a candidate is tracked beside the tracked pose for 15 nodes and wins
+verify_check: 1.6       # only with a mean score 1.6x higher
+init_check: 1.0         # the wide start search's pose replaces the given start when it explains
+                        # the first verify_nodes nodes better

@@ -28,6 +28,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if not args.coordinator:
             raise ParameterError("--num-processes > 1 needs --coordinator HOST:PORT")
         initialize(args.coordinator, args.num_processes, args.process_id)
+    if args.world_seeds is not None:
+        return _cmd_world_seeds(args, t0)
     cfg = ReproduceConfig.preset(
         args.quick, building=str(args.building) if args.building else None, seeds=args.seeds,
         gbl_starts=args.gbl_starts, duration=args.duration, sequences=_list(args.sequences),
@@ -52,6 +54,51 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     cached = sum(c["num_seeds"] - len(c["computed_seeds"]) for c in res["cells"])
     print(f"wrote {out}/: {', '.join(res['files'])} ({done} cells computed, {cached} from the "
           f"cache) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
+    """``reproduce --world-seeds K``: GBL pose tracking on K new worlds of every type."""
+    import json
+
+    from .._fileio import write_text_atomic
+    from ..maps.io import save_map
+    from ..pgbm import ogm_to_pgbm
+    from .robustness import WORLD_TYPES, markdown, world_seed_benchmark
+    from .runner import load_building
+
+    k = args.world_seeds
+    if k < 1:
+        raise ParameterError(f"--world-seeds must be an integer >= 1, got {k}")
+    if args.world_seed_start < 0:
+        raise ParameterError(f"--world-seed-start must be >= 0, got {args.world_seed_start}")
+    worlds = _list(args.worlds) or WORLD_TYPES
+    for w in worlds:
+        if w not in WORLD_TYPES:
+            raise ParameterError(f"--worlds: unknown world type {w!r}; expected one of "
+                                 f"{', '.join(WORLD_TYPES)}")
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"output {out} exists and is not a directory")
+    if (out / "robustness.json").exists() and not args.force:
+        raise ParameterError(f"{out} already holds robustness.json; use --force to overwrite "
+                             "or choose another -o")
+    grid, name, _ = load_building(str(args.building) if args.building else None, out / "work")
+    save_map(grid, out / "work" / "map.yaml")
+    pgbm = ogm_to_pgbm(grid, where=name)
+    seeds = list(range(args.world_seed_start, args.world_seed_start + k))
+    duration = args.duration if args.duration is not None else (30.0 if args.quick else 120.0)
+    starts = args.gbl_starts if args.gbl_starts is not None else 3
+    log = (lambda s: None) if args.no_progress else \
+        (lambda s: print(s, file=__import__("sys").stderr, flush=True))
+    res = world_seed_benchmark(grid, pgbm, seeds, worlds=worlds, duration=duration,
+                               starts=starts, progress=log)
+    res["building"] = name
+    write_text_atomic(out / "robustness.json", json.dumps(res, indent=1) + "\n")
+    md = f"Building: {name}.\n\n" + markdown(res)
+    write_text_atomic(out / "robustness.md", md)
+    print(md)
+    print(f"wrote {out}/: robustness.md, robustness.json in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -95,6 +142,20 @@ def register(subparsers: Any) -> None:
     p.add_argument("--methods", default=None, metavar="LIST",
                    help="comma-separated subset of amcl,gmcl,gbl,gmcl+gbl (default all)")
     p.add_argument("--seed", type=int, default=None, help="root random seed (default 0)")
+    r = p.add_argument_group(
+        "robustness over world seeds (instead of the paper's six sequences)")
+    r.add_argument("--world-seeds", type=int, default=None, metavar="K",
+                   help="simulate K new worlds of every world type (world seeds "
+                        "--world-seed-start .. +K-1, humans in every second one) and run GBL "
+                        "pose tracking on each from --gbl-starts (default 3) starts perturbed "
+                        "by 0.3 m / 10 deg; writes robustness.md / robustness.json with the "
+                        "success rate and the RMSE of the successful and of all runs per world "
+                        "type (--duration default 120 s, 30 s with --quick)")
+    r.add_argument("--world-seed-start", type=int, default=1000, metavar="N",
+                   help="first world seed of --world-seeds (default 1000; the GBL was tuned "
+                        "on world seeds 1-6)")
+    r.add_argument("--worlds", default=None, metavar="LIST",
+                   help="world types for --world-seeds (default empty,reality,disaster)")
     p.add_argument("--force", action="store_true",
                    help="write into OUTDIR even if it holds results of another configuration")
     p.add_argument("--no-figures", action="store_true", help="tables and results.json only")

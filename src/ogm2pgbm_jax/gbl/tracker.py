@@ -20,11 +20,21 @@ or people the map lacks are down-weighted, while the odometry and prior factors 
 quadratic (``robust_odometry`` puts them under the loss too, as before).
 
 When the score of ``fail_nodes`` consecutive nodes stays below ``fail_ratio`` times the
-typical score (an exponential average over good nodes), the tracker is lost: a **global
-search** scores poses on a grid over the whole free space (coarse, on a strongly max-filtered
-map), refines the best ones with the correlative matcher, and restarts the window there --
-in the batched tracker only when that pose scores ``reloc_check`` times better than the
-tracked one (people in view also lower the score; a look-alike place must not win then).
+typical score (an exponential average over good nodes), the tracker raises an alarm: a
+**global search** scores poses on a grid over the whole free space (coarse, on a strongly
+max-filtered map), refines the best ones with the correlative matcher, and restarts the
+window there (:func:`make_tracker`).  Debris, clutter and people lower the score as much
+as a wrong pose does, so the batched tracker checks an alarm before it acts on it:
+
+* the refined candidates are ranked by how well they explain the newest ``reloc_window``
+  nodes (their scans placed by the odometry between them), not one scan, and the best
+  becomes a *candidate* only when it is another place than the tracked pose and explains
+  those nodes ``reloc_check`` times better;
+* the candidate is then tracked **side by side** with the tracked pose (its own window over
+  the same scans) for ``verify_nodes`` nodes, and replaces it only when its mean score over
+  them is ``verify_check`` times higher -- a look-alike place that explains a cluttered
+  stretch better loses once the robot has left it, while after a real kidnapping the tracked
+  pose keeps failing and the candidate wins.  The output stays the tracked pose meanwhile.
 
 **Local map** (``local_map``, batched tracker): the window's older scans, at their current
 estimates, are rolled along as a small probability grid around the newest node (a Gaussian
@@ -121,10 +131,36 @@ class GBLConfig:
     # A lost start moves to the global search's pose only when that scores this many times
     # better than its tracked pose (1.0: whenever it is better; 0: always, as before).
     reloc_check: float = 1.3
+    # Batched tracker: the global search's candidates, the tracked pose and a hand-off pose
+    # are compared on the newest ``reloc_window`` nodes of the window (their scans placed by
+    # the odometry between them), not on one scan: a look-alike place that explains the
+    # newest scan rarely explains the path that led there.  1: the newest scan only (at most
+    # ``window`` nodes are used).
+    reloc_window: int = 6
+    # ... and a candidate closer than this to the tracked pose (m, deg) is the tracked pose:
+    # the alarm was false, tracking goes on.
+    reloc_same_xy: float = 0.5
+    reloc_same_yaw_deg: float = 15.0
+    # Batched tracker: a relocalization candidate is tracked side by side with the tracked
+    # pose for ``verify_nodes`` nodes and replaces it only when its mean score over them is
+    # ``verify_check`` times the tracked pose's (a look-alike place that explains a few scans
+    # better loses once the robot has left the cluttered stretch that raised the alarm).
+    verify_nodes: int = 15
+    verify_check: float = 1.6
+    # ... and the start: the wide search's pose (``init_search_*``) is tracked beside the
+    # given start and replaces it when its mean score is this many times higher (1.0:
+    # whichever explains the first ``verify_nodes`` nodes better).
+    init_check: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
             raise ParameterError(f"window must be an integer >= 1 node, got {self.window!r}")
+        if not isinstance(self.verify_nodes, int) or self.verify_nodes < 0:
+            raise ParameterError(f"verify_nodes must be an integer >= 0, got "
+                                 f"{self.verify_nodes!r}")
+        if not isinstance(self.reloc_window, int) or self.reloc_window < 1:
+            raise ParameterError(f"reloc_window must be an integer >= 1 node (at most the "
+                                 f"window is used), got {self.reloc_window!r}")
         if not isinstance(self.points, int) or self.points < 1:
             raise ParameterError(f"points must be an integer >= 1, got {self.points!r}")
         for name in ("node_distance", "node_angle_deg", "sigma_p", "sigma_d", "loss_scale",
@@ -238,6 +274,8 @@ class _Parts(NamedTuple):
     solve: Any
     K: int
     local_map: Any
+    window_score: Any
+    window_search: Any
 
 
 def _offsets(xy_half, xy_step, yaw_half_deg, yaw_step_deg):
@@ -361,6 +399,38 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
         poses, scores = jax.vmap(refine)(global_cands[best])
         return poses[jnp.argmax(scores)]
 
+    M = min(int(cfg.reloc_window), K)
+    def window_score(pose, wpts, wv, wo):
+        """Mean score of the newest ``reloc_window`` node scans of the ring (``wpts`` (K, P,
+        2), ``wv`` (K, P), ``wo`` (K, 3) odometry) when the newest node is at ``pose`` and
+        the others where the odometry puts them relative to it."""
+        rel = se2.between(wo[-1][None], wo[-M:])                                # (M, 3)
+        poses = se2.compose(jnp.broadcast_to(pose, rel.shape), rel)
+        v = sample(field, _move(poses, wpts[-M:]))                              # (M, P)
+        sv = v if mode == "probability" else jnp.exp(-0.5 * (v / cfg.sigma_d) ** 2)
+        use = wv[-M:]
+        return jnp.sum(jnp.where(use, sv, 0.0)) / jnp.maximum(jnp.sum(use), 1)
+
+    def window_search(wpts, wv, wo):
+        """The global search on the ring's newest scan, its refined candidates ranked by
+        :func:`window_score`: ``(pose, window score)`` of the best."""
+        pts, valid = wpts[-1], wv[-1]
+        b = pts.shape[0]
+        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(cfg.reloc_points, b)).round().astype(int)))
+        ps, vs = pts[sub], valid[sub]
+        coarse = jax.vmap(lambda q: score(coarse_field, q, ps, vs))(global_cands)
+        _, best = jax.lax.top_k(coarse, top)
+
+        def refine(q):
+            poses = se2.compose(q[None], fine_cands)
+            sc = jax.vmap(lambda r: score(csm_field, r, pts, valid))(poses)
+            return poses[jnp.argmax(sc)]
+
+        poses = jax.vmap(refine)(global_cands[best])
+        ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo))(poses)
+        i = jnp.argmax(ws)
+        return poses[i], ws[i]
+
     def solve(win_pose, win_pts, win_valid, win_odom, slot_ok, prior, prior_sigma=None,
               want_cov=False, local=None):
         prior_sigma = prior_sigma_default if prior_sigma is None else prior_sigma
@@ -462,7 +532,8 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
         return Field(vals, jnp.concatenate([o, jnp.zeros(1, jnp.float32)]), field.resolution,
                      jnp.float32(0.0))
 
-    return _Parts(score, correlative, wide_correlative, global_search, solve, K, local_map)
+    return _Parts(score, correlative, wide_correlative, global_search, solve, K, local_map,
+                  window_score, window_search)
 
 
 def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
@@ -644,56 +715,105 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         return carry, (jnp.zeros((s, 3), jnp.float32), jnp.zeros((s, 3, 3), jnp.float32),
                        BatchInfo(z, z, jnp.zeros(s, jnp.int32), jnp.zeros(s, bool)))
 
+    same_xy, same_yaw = cfg.reloc_same_xy, math.radians(cfg.reloc_same_yaw_deg)
+
     def real_step(carry, inp):
-        states, shared = carry
+        states, hyp, shared = carry
         pts, valid, odom, over, hold, wide = inp
         inp = (pts, valid, odom)
         wpts, wv, wo, last_odom = shared
+        new_shared = (jnp.concatenate([wpts[1:], pts[None]]),
+                      jnp.concatenate([wv[1:], valid[None]]),
+                      jnp.concatenate([wo[1:], odom[None]]), odom)
+        ring = new_shared[:3]
         if over is not None:
             def widen(o):
                 o = jax.vmap(lambda q: parts.wide_correlative(q, pts, valid))(o)
                 if cfg.handoff_check <= 0:
                     return o
-                # A hand-off pose is checked against the global search on its scan: a global
-                # filter can be confident in a look-alike place; when the best pose over the
-                # whole map scores ``handoff_check`` times better, the start begins there.
-                g = parts.global_search(pts, valid)
-                sg = parts.score(field, g, pts, valid)
-                so = jax.vmap(lambda q: parts.score(field, q, pts, valid))(o)
+                # A hand-off pose is checked against the global search: a global filter can
+                # be confident in a look-alike place; when the best pose over the whole map
+                # explains the newest nodes (the scans that led here, placed by the
+                # odometry) ``handoff_check`` times better, the start begins there.
+                g, sg = parts.window_search(*ring)
+                so = jax.vmap(lambda q: parts.window_score(q, *ring))(o)
                 return jnp.where((sg > cfg.handoff_check * so)[:, None], g[None], o)
 
             o = jax.lax.cond(wide.any(), widen, lambda o: o, over)
             o = jnp.where(wide[:, None], o, over)
             states = select(hold, jax.vmap(lambda q: fresh(q, odom, last_odom))(o), states)
-        new_shared = (jnp.concatenate([wpts[1:], pts[None]]),
-                      jnp.concatenate([wv[1:], valid[None]]),
-                      jnp.concatenate([wo[1:], odom[None]]), odom)
+            hyp = (hyp[0], hyp[1] & ~hold) + hyp[2:]
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
+        cand, on, age, csum, msum, need, is_reloc = hyp
+        if cfg.verify_nodes > 0:
+            # The candidates tracked side by side: the same node, their own windows.
+            def verify(args):
+                cand, on, age, csum, msum = args
+                cand2, (c_est, c_cov, c_sc, c_cost, c_its) = jax.vmap(
+                    lambda st: one_start(st, shared, new_shared, inp))(cand)
+                cand = select(on, cand2, cand)
+                age = jnp.where(on, age + 1, age)
+                csum = jnp.where(on, csum + c_sc, csum)
+                msum = jnp.where(on, msum + sc, msum)
+                done = on & (age >= cfg.verify_nodes)
+                win = done & (csum > need * msum)
+                return (cand, on & ~done, age, csum, msum), win, (c_est, c_cov, c_sc, c_cost,
+                                                                  c_its)
+
+            def idle(args):
+                z = jnp.zeros_like(sc)
+                return args, jnp.zeros_like(on), (est, cov, z, z, its)
+
+            (cand, on, age, csum, msum), win, (c_est, c_cov, c_sc, c_cost, c_its) = \
+                jax.lax.cond(on.any(), verify, idle, (cand, on, age, csum, msum))
+            states = select(win, cand, states)
+            est = jnp.where(win[:, None], c_est, est)
+            cov = jnp.where(win[:, None, None], c_cov, cov)
+            sc = jnp.where(win, c_sc, sc)
+            cost = jnp.where(win, c_cost, cost)
+            its = jnp.where(win, c_its, its)
+            reloc = win & is_reloc
+        hyp = (cand, on, age, csum, msum, need, is_reloc)
         if cfg.relocalize:
-            lost = states[6] >= cfg.fail_nodes
+            # A lost start (with no candidate under way) searches the whole map.
+            lost = (states[6] >= cfg.fail_nodes) & ~on
 
             def reset(args):
-                states, est, sc, _ = args
-                pose = parts.global_search(pts, valid)
+                states, est, sc, hyp, _ = args
+                cand, on, age, csum, msum, need, is_reloc = hyp
+                pose, sg = parts.window_search(*ring)
+                st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
                 sc2 = parts.score(field, pose, pts, valid)
-                # The global pose is taken only where it explains the scan clearly better than
-                # the tracked one: a drop of the score by people or clutter in view is no
-                # reason to jump to a look-alike place (the tracked pose then stays, and the
-                # failure count starts over).
-                accept = lost & (sc2 > cfg.reloc_check * sc)
+                # The global pose is a candidate only where it explains the newest nodes
+                # clearly better than the tracked pose, and is another place: a drop of the
+                # score by people or clutter in view is no reason to look elsewhere (the
+                # tracked pose then stays, and the failure count starts over).
+                d = se2.between(est, jnp.broadcast_to(pose, est.shape))
+                other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
+                accept = lost & other & (sg > cfg.reloc_check * st_)
                 new_st = (jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
                           prior_sigma, pose, sc2, jnp.int32(0))
-                pick = lambda a, b: jnp.where(accept.reshape((-1,) + (1,) * (a.ndim - 1)),
-                                              b[None] if b.ndim < a.ndim else b, a)
-                states = tuple(pick(a, b) for a, b in zip(states, new_st))
+                pick = lambda m, a, b: jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)),
+                                                 b[None] if b.ndim < a.ndim else b, a)
                 states = states[:6] + (jnp.where(lost, 0, states[6]).astype(jnp.int32),)
-                return states, pick(est, pose), jnp.where(accept, sc2, sc), accept
+                if cfg.verify_nodes > 0:
+                    # ... which is then tracked beside it (see ``verify``).
+                    cand = tuple(pick(accept, a, b) for a, b in zip(cand, new_st))
+                    z = jnp.zeros_like(csum)
+                    hyp = (cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
+                           jnp.where(accept, z, msum),
+                           jnp.where(accept, jnp.float32(cfg.verify_check), need),
+                           is_reloc | accept)
+                    return states, est, sc, hyp, jnp.zeros_like(accept)
+                states = tuple(pick(accept, a, b) for a, b in zip(states, new_st))
+                return states, pick(accept, est, pose), jnp.where(accept, sc2, sc), hyp, accept
 
-            states, est, sc, reloc = jax.lax.cond(
-                lost.any(), reset, lambda a: a, (states, est, sc, jnp.zeros_like(lost)))
-        return (states, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
+            states, est, sc, hyp, jumped = jax.lax.cond(
+                lost.any(), reset, lambda a: a, (states, est, sc, hyp, jnp.zeros_like(lost)))
+            reloc = reloc | jumped
+        return (states, hyp, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
 
     @jax.jit
     def track(init_poses, points, valid, odom, override=None, hold=None, wide=None,
@@ -705,11 +825,23 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         s = init_poses.shape[0]
         p = points.shape[1]
         init_poses = jnp.asarray(init_poses, jnp.float32)
+        start = lambda q: (jnp.repeat(q[:, None], K, 1), jnp.zeros((s, K), bool), q,
+                           jnp.tile(init_sigma, (s, 1)), q, jnp.full(s, jnp.nan, jnp.float32),
+                           jnp.zeros(s, jnp.int32))
+        cand, on = start(init_poses), jnp.zeros(s, bool)
         if cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0 and cfg.csm:
-            init_poses = jax.vmap(lambda q: parts.wide_correlative(q, points[0], valid[0]))(init_poses)
-        states = (jnp.repeat(init_poses[:, None], K, 1), jnp.zeros((s, K), bool), init_poses,
-                  jnp.tile(init_sigma, (s, 1)), init_poses, jnp.full(s, jnp.nan, jnp.float32),
-                  jnp.zeros(s, jnp.int32))
+            searched = jax.vmap(lambda q: parts.wide_correlative(q, points[0], valid[0]))(
+                init_poses)
+            if cfg.verify_nodes > 0:
+                # The wide search's pose competes with the given start (``init_check``): one
+                # scan in clutter can favour a place beside the truth.
+                d = se2.between(init_poses, searched)
+                on = (jnp.hypot(d[:, 0], d[:, 1]) > 0.5 * cfg.csm_xy_step) | \
+                    (jnp.abs(d[:, 2]) > 0.5 * math.radians(cfg.csm_yaw_step_deg))
+                cand = start(searched)
+            else:
+                init_poses = searched
+        states = start(init_poses)
         shared = (jnp.zeros((K, p, 2), jnp.float32), jnp.zeros((K, p), bool),
                   jnp.tile(odom[0], (K, 1)), odom[0])
         act = None if active is None else jnp.asarray(active, bool)
@@ -719,7 +851,12 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
             xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide),
                   act)
-        _, (est, cov, info) = jax.lax.scan(step, (states, shared), xs)
+        # Relocalization candidates (see ``verify``): states, under way, nodes verified,
+        # candidate and tracked score sums.
+        z = jnp.zeros(s, jnp.float32)
+        hyp = (cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.full(s, cfg.init_check, jnp.float32),
+               jnp.zeros(s, bool))
+        _, (est, cov, info) = jax.lax.scan(step, (states, hyp, shared), xs)
         sw = lambda a: jnp.swapaxes(a, 0, 1)
         return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -64,7 +65,7 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
     from .._fileio import write_text_atomic
     from ..maps.io import save_map
     from ..pgbm import ogm_to_pgbm
-    from .robustness import WORLD_TYPES, markdown, world_seed_benchmark
+    from .robustness import METHODS, WORLD_TYPES, figure, markdown, world_seed_benchmark
     from .runner import load_building
 
     k = args.world_seeds
@@ -77,6 +78,17 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
         if w not in WORLD_TYPES:
             raise ParameterError(f"--worlds: unknown world type {w!r}; expected one of "
                                  f"{', '.join(WORLD_TYPES)}")
+    methods = _list(args.methods) or ("gbl",)
+    for m in methods:
+        if m not in METHODS:
+            raise ParameterError(f"--methods with --world-seeds: unknown method {m!r}; "
+                                 f"expected {' and / or '.join(METHODS)}")
+    if args.seeds is not None and args.seeds < 1:
+        raise ParameterError(f"--seeds must be an integer >= 1, got {args.seeds}")
+    if args.gbl_starts is not None and args.gbl_starts < 1:
+        raise ParameterError(f"--gbl-starts must be an integer >= 1, got {args.gbl_starts}")
+    if args.duration is not None and not args.duration > 0:
+        raise ParameterError(f"--duration must be > 0 s, got {args.duration}")
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"output {out} exists and is not a directory")
@@ -90,15 +102,20 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
     duration = args.duration if args.duration is not None else (30.0 if args.quick else 120.0)
     starts = args.gbl_starts if args.gbl_starts is not None else 3
     log = (lambda s: None) if args.no_progress else \
-        (lambda s: print(s, file=__import__("sys").stderr, flush=True))
+        (lambda s: print(s, file=sys.stderr, flush=True))
     res = world_seed_benchmark(grid, pgbm, seeds, worlds=worlds, duration=duration,
-                               starts=starts, progress=log)
+                               starts=starts, methods=methods,
+                               global_seeds=args.seeds or 10, progress=log)
     res["building"] = name
     write_text_atomic(out / "robustness.json", json.dumps(res, indent=1) + "\n")
     md = f"Building: {name}.\n\n" + markdown(res)
     write_text_atomic(out / "robustness.md", md)
+    files = ["robustness.md", "robustness.json"]
+    if not args.no_figures:
+        figure(res, out / "robustness.png")
+        files.append("robustness.png")
     print(md)
-    print(f"wrote {out}/: robustness.md, robustness.json in {time.perf_counter() - t0:.1f} s")
+    print(f"wrote {out}/: {', '.join(files)} in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -146,11 +163,13 @@ def register(subparsers: Any) -> None:
         "robustness over world seeds (instead of the paper's six sequences)")
     r.add_argument("--world-seeds", type=int, default=None, metavar="K",
                    help="simulate K new worlds of every world type (world seeds "
-                        "--world-seed-start .. +K-1, humans in every second one) and run GBL "
+                        "--world-seed-start .. +K-1, humans in those of odd seed) and run GBL "
                         "pose tracking on each from --gbl-starts (default 3) starts perturbed "
-                        "by 0.3 m / 10 deg; writes robustness.md / robustness.json with the "
-                        "success rate and the RMSE of the successful and of all runs per world "
-                        "type (--duration default 120 s, 30 s with --quick)")
+                        "by 0.3 m / 10 deg (--methods gbl,gmcl+gbl adds global localization "
+                        "by GMCL and GMCL+GBL, --seeds seeds each, default 10); writes "
+                        "robustness.md / robustness.json with the success rate and the RMSE "
+                        "of the successful and of all runs per world type and method "
+                        "(--duration default 120 s, 30 s with --quick)")
     r.add_argument("--world-seed-start", type=int, default=1000, metavar="N",
                    help="first world seed of --world-seeds (default 1000; the GBL was tuned "
                         "on world seeds 1-6)")

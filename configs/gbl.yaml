@@ -49,3 +49,4 @@ verify_nodes: 15        # a candidate is tracked beside the tracked pose for 15 
 verify_check: 1.6       # only with a mean score 1.6x higher
 init_check: 1.0         # the wide start search's pose replaces the given start when it explains
                         # the first verify_nodes nodes better
+verify_fail: 0.5        # ... and the tracked pose to fail at half of the verification nodes

@@ -151,6 +151,9 @@ class GBLConfig:
     # given start and replaces it when its mean score is this many times higher (1.0:
     # whichever explains the first ``verify_nodes`` nodes better).
     init_check: float = 1.0
+    # A relocalization candidate also needs the tracked pose to fail (score below
+    # ``fail_ratio`` x typical) at this share of the verification nodes.
+    verify_fail: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -746,28 +749,32 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
-        cand, on, age, csum, msum, need, is_reloc = hyp
+        cand, on, age, csum, msum, mfail, need, is_reloc = hyp
         if cfg.verify_nodes > 0:
             # The candidates tracked side by side: the same node, their own windows.
             def verify(args):
-                cand, on, age, csum, msum = args
+                cand, on, age, csum, msum, mfail = args
                 cand2, (c_est, c_cov, c_sc, c_cost, c_its) = jax.vmap(
                     lambda st: one_start(st, shared, new_shared, inp))(cand)
                 cand = select(on, cand2, cand)
                 age = jnp.where(on, age + 1, age)
                 csum = jnp.where(on, csum + c_sc, csum)
                 msum = jnp.where(on, msum + sc, msum)
+                # The tracked pose's own failures meanwhile: after a kidnapping it keeps
+                # failing, after a false alarm it recovers once the clutter is behind.
+                mfail = jnp.where(on & (states[6] > 0), mfail + 1, mfail)
                 done = on & (age >= cfg.verify_nodes)
-                win = done & (csum > need * msum)
-                return (cand, on & ~done, age, csum, msum), win, (c_est, c_cov, c_sc, c_cost,
-                                                                  c_its)
+                still = ~is_reloc | (mfail >= cfg.verify_fail * cfg.verify_nodes)
+                win = done & (csum > need * msum) & still
+                return (cand, on & ~done, age, csum, msum, mfail), win, (c_est, c_cov, c_sc,
+                                                                         c_cost, c_its)
 
             def idle(args):
                 z = jnp.zeros_like(sc)
                 return args, jnp.zeros_like(on), (est, cov, z, z, its)
 
-            (cand, on, age, csum, msum), win, (c_est, c_cov, c_sc, c_cost, c_its) = \
-                jax.lax.cond(on.any(), verify, idle, (cand, on, age, csum, msum))
+            (cand, on, age, csum, msum, mfail), win, (c_est, c_cov, c_sc, c_cost, c_its) = \
+                jax.lax.cond(on.any(), verify, idle, (cand, on, age, csum, msum, mfail))
             states = select(win, cand, states)
             est = jnp.where(win[:, None], c_est, est)
             cov = jnp.where(win[:, None, None], c_cov, cov)
@@ -775,14 +782,14 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             cost = jnp.where(win, c_cost, cost)
             its = jnp.where(win, c_its, its)
             reloc = win & is_reloc
-        hyp = (cand, on, age, csum, msum, need, is_reloc)
+        hyp = (cand, on, age, csum, msum, mfail, need, is_reloc)
         if cfg.relocalize:
             # A lost start (with no candidate under way) searches the whole map.
             lost = (states[6] >= cfg.fail_nodes) & ~on
 
             def reset(args):
                 states, est, sc, hyp, _ = args
-                cand, on, age, csum, msum, need, is_reloc = hyp
+                cand, on, age, csum, msum, mfail, need, is_reloc = hyp
                 pose, sg = parts.window_search(*ring)
                 st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
                 sc2 = parts.score(field, pose, pts, valid)
@@ -803,7 +810,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
                     cand = tuple(pick(accept, a, b) for a, b in zip(cand, new_st))
                     z = jnp.zeros_like(csum)
                     hyp = (cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
-                           jnp.where(accept, z, msum),
+                           jnp.where(accept, z, msum), jnp.where(accept, 0, mfail),
                            jnp.where(accept, jnp.float32(cfg.verify_check), need),
                            is_reloc | accept)
                     return states, est, sc, hyp, jnp.zeros_like(accept)
@@ -851,11 +858,12 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
             xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide),
                   act)
-        # Relocalization candidates (see ``verify``): states, under way, nodes verified,
-        # candidate and tracked score sums.
+        # Candidates (see ``verify``): states, under way, nodes verified, candidate and
+        # tracked score sums, failures of the tracked pose, the ratio to win, relocalization
+        # (not the start's competition).
         z = jnp.zeros(s, jnp.float32)
-        hyp = (cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.full(s, cfg.init_check, jnp.float32),
-               jnp.zeros(s, bool))
+        hyp = (cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
+               jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool))
         _, (est, cov, info) = jax.lax.scan(step, (states, hyp, shared), xs)
         sw = lambda a: jnp.swapaxes(a, 0, 1)
         return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)

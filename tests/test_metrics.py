@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from ogm2pgbm_jax.errors import ParameterError
-from ogm2pgbm_jax.eval import (ape_errors, convergence, localization_metrics,
-                               paper_convergence, rmse, summary)
+from ogm2pgbm_jax.eval import (
+    ape_errors,
+    convergence,
+    localization_metrics,
+    paper_convergence,
+    rmse,
+    summary,
+)
 
 
 def test_ape_translation_and_rotation():

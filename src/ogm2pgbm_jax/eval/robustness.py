@@ -158,12 +158,13 @@ def lost_where_gmcl_converged(result: dict[str, Any]) -> list[dict[str, Any]]:
 def markdown(result: dict[str, Any]) -> str:
     """The summary as Markdown tables (one row per world type and method)."""
     seeds = result["seeds"]
+    glob = (f"; GMCL and GMCL+GBL: global localization, {result['global_seeds']} seeds"
+            if "gmcl+gbl" in result["methods"] else "")
     intro = (f"{len(seeds)} world seeds per world type ({seeds[0]}..{seeds[-1]}), "
              f"{result['duration_s']:g} s sequences, humans in the worlds of odd seed. GBL: "
-             f"pose tracking from {result['starts']} starts perturbed by 0.3 m / 10 deg; "
-             f"GMCL and GMCL+GBL: global localization, {result['global_seeds']} seeds. A run "
-             "succeeds when, after first coming within 0.5 m, it is farther for at most 5 % "
-             "of its scans and ends within 0.5 m.")
+             f"pose tracking from {result['starts']} starts perturbed by 0.3 m / 10 deg{glob}. "
+             "A run succeeds when, after first coming within 0.5 m, it is farther for at most "
+             "5 % of its scans and ends within 0.5 m.")
     header = ("| method | world | runs | success | median RMSE (successful) [cm] | "
               "median RMSE (all) [cm] | max error after convergence (successful) [m] |")
     lines = [intro, "", header, "|---|---|---|---|---|---|---|"]

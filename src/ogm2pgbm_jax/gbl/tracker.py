@@ -386,7 +386,9 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
     fine_cands = jnp.asarray(np.c_[fx.ravel(), fy.ravel(), fyaw.ravel()], jnp.float32)
     top = min(cfg.reloc_top, len(global_cands))
 
-    def global_search(pts, valid):
+    def global_candidates(pts, valid):
+        """(reloc_top, 3) poses: the best grid poses over the whole map for one scan (coarse,
+        a subset of the points), each refined by the correlative matcher."""
         b = pts.shape[0]
         sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(cfg.reloc_points, b)).round().astype(int)))
         ps, vs = pts[sub], valid[sub]
@@ -396,13 +398,17 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
         def refine(q):
             poses = se2.compose(q[None], fine_cands)
             sc = jax.vmap(lambda r: score(csm_field, r, pts, valid))(poses)
-            i = jnp.argmax(sc)
-            return poses[i], score(field, poses[i], pts, valid)
+            return poses[jnp.argmax(sc)]
 
-        poses, scores = jax.vmap(refine)(global_cands[best])
+        return jax.vmap(refine)(global_cands[best])
+
+    def global_search(pts, valid):
+        poses = global_candidates(pts, valid)
+        scores = jax.vmap(lambda q: score(field, q, pts, valid))(poses)
         return poses[jnp.argmax(scores)]
 
     M = min(int(cfg.reloc_window), K)
+
     def window_score(pose, wpts, wv, wo):
         """Mean score of the newest ``reloc_window`` node scans of the ring (``wpts`` (K, P,
         2), ``wv`` (K, P), ``wo`` (K, 3) odometry) when the newest node is at ``pose`` and
@@ -417,19 +423,7 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
     def window_search(wpts, wv, wo):
         """The global search on the ring's newest scan, its refined candidates ranked by
         :func:`window_score`: ``(pose, window score)`` of the best."""
-        pts, valid = wpts[-1], wv[-1]
-        b = pts.shape[0]
-        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(cfg.reloc_points, b)).round().astype(int)))
-        ps, vs = pts[sub], valid[sub]
-        coarse = jax.vmap(lambda q: score(coarse_field, q, ps, vs))(global_cands)
-        _, best = jax.lax.top_k(coarse, top)
-
-        def refine(q):
-            poses = se2.compose(q[None], fine_cands)
-            sc = jax.vmap(lambda r: score(csm_field, r, pts, valid))(poses)
-            return poses[jnp.argmax(sc)]
-
-        poses = jax.vmap(refine)(global_cands[best])
+        poses = global_candidates(wpts[-1], wv[-1])
         ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo))(poses)
         i = jnp.argmax(ws)
         return poses[i], ws[i]

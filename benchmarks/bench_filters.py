@@ -173,7 +173,7 @@ def sequence_120s():
     lidar = og.LidarSpec()
     if OFFICE.exists():
         try:
-            from ogm2pgbm_jax.sim.simulate import SimConfig, simulate
+            from ogm2pgbm_jax.sim.pipeline import SimConfig, simulate
 
             grid = og.load_map(OFFICE)
             res = simulate(grid, SimConfig(world="empty", duration=120.0, seed=0),
@@ -223,7 +223,7 @@ def bench_sequences(repeats: int) -> None:
 
 def run_accuracy(out_dir: Path, num_seeds: int = 30) -> None:
     """The paper's evaluation on simulated sequences (see the module docstring)."""
-    from ogm2pgbm_jax.sim.simulate import SUITE, SimConfig, simulate, suite_configs
+    from ogm2pgbm_jax.sim.pipeline import SUITE, SimConfig, simulate, suite_configs
 
     header("bench_filters --accuracy")
     print(f"# {load()}")

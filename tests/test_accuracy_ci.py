@@ -21,7 +21,7 @@ import pytest
 
 import ogm2pgbm_jax as og
 from ogm2pgbm_jax import gbl, sim
-from ogm2pgbm_jax.sim.simulate import SUITE_AGENTS
+from ogm2pgbm_jax.sim.pipeline import SUITE_AGENTS
 
 SEEDS = (300, 301, 302)
 DURATION = 30.0

@@ -27,7 +27,7 @@ CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 @pytest.fixture(scope="module")
 def empty():
-    from ogm2pgbm_jax.sim.simulate import SimConfig, simulate
+    from ogm2pgbm_jax.sim.pipeline import SimConfig, simulate
 
     grid = og.load_map(OFFICE)
     sim = simulate(grid, SimConfig(world="empty", duration=60.0, seed=0), map_name="OGM_empty")

@@ -52,7 +52,7 @@ def sequence(grid, name):
         if cache and (Path(cache) / name / "meta.yaml").is_file():
             _SEQS[name] = sim.load_sequence(Path(cache) / name)
         else:
-            from ogm2pgbm_jax.sim.simulate import suite_configs
+            from ogm2pgbm_jax.sim.pipeline import suite_configs
 
             cfg = dict(suite_configs(sim.SimConfig(duration=120.0, seed=0)))[name]
             _SEQS[name] = sim.simulate(grid, cfg, map_name="OGM_empty", name=name).sequence

@@ -13,7 +13,7 @@ from ogm2pgbm_jax.maps.distance import distance_field
 from ogm2pgbm_jax.sim import LidarNoise, OdometryNoise, SimConfig, save_simulation, simulate
 from ogm2pgbm_jax.sim.agents import plan_agents
 from ogm2pgbm_jax.sim.motion import RobotRoute, simulate_motion
-from ogm2pgbm_jax.sim.simulate import SUITE_AGENTS, render_preview
+from ogm2pgbm_jax.sim.pipeline import SUITE_AGENTS, render_preview
 from ogm2pgbm_jax.sim.world import make_world
 from reference.raycast_ref import cast_rays_ref
 from reference.sim_agents_ref import disc_clearance, ray_humans_ref

@@ -17,7 +17,7 @@ from test_sim_run import collisions, reference_ranges, tour
 
 import ogm2pgbm_jax as og
 from ogm2pgbm_jax.sim import SUITE, WORLDS, SimConfig, find_rooms, simulate
-from ogm2pgbm_jax.sim.simulate import suite_configs
+from ogm2pgbm_jax.sim.pipeline import suite_configs
 from reference.sim_agents_ref import disc_clearance
 
 pytestmark = pytest.mark.skipif(os.environ.get("OGM2PGBM_ACCURACY") != "1",

@@ -13,6 +13,24 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
+from .errors import ParameterError
+
+
+def check_output_dir(path: str | os.PathLike, what: str = "output folder") -> Path:
+    """Fail before any work when ``path`` cannot be an output folder: an existing file, a
+    file among its parents, or a parent that cannot be written.  Creates nothing."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ParameterError(f"{what} {path} is an existing file; give a folder (-o)")
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ParameterError(f"cannot create {what} {path}: {probe} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ParameterError(f"cannot write {what} {path}: {probe} is not writable")
+    return path
+
 
 def _umask() -> int:
     mask = os.umask(0o022)

@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from . import __version__
 from .errors import Ogm2PgbmError, ParameterError
@@ -29,6 +28,8 @@ def map_info(grid) -> dict[str, Any]:
     Counts follow map_server's values: free = 0, occupied = 100, unknown = -1; ``other``
     counts the intermediate values of a scale-mode map.
     """
+    import numpy as np
+
     from .maps.grid import grid_to_world
 
     data = grid.data
@@ -127,16 +128,21 @@ def run_demo(
     ``preview.png``, ``map.pgbm``, ``map.pbstream``, ``map.bag`` (ROS 1), ``pgbm.png`` and
     ``summary.json`` into ``out_dir``.
     """
+    import numpy as np
+
     import jax
 
     from . import sensors
     from .maps import builtin_map, distance_field, load_map, save_map
-    from ._fileio import atomic_write, write_text_atomic
+    from ._fileio import atomic_write, check_output_dir, write_text_atomic
 
     if num_poses < 1 or num_beams < 1:
         raise ParameterError("--poses and --beams must be at least 1")
     if not max_range > 0 or not 0 < fov_deg <= 360:
         raise ParameterError("--max-range must be > 0 m and --fov in (0, 360] degrees")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(f"--seed must be an integer >= 0, got {seed!r}")
+    check_output_dir(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if map_path:
         grid = load_map(map_path)
@@ -207,6 +213,8 @@ def run_demo(
 
 
 def _preview(grid, poses, angles, ranges, max_range, path: Path) -> None:
+    import numpy as np
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -283,6 +291,8 @@ def run_ogm2pgbm(
     overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """MAP.yaml -> .pgbm (+ .pbstream, ROS bag, preview); returns the summary."""
+    import numpy as np
+
     from .maps import builtin_map, load_map
     from .pgbm.builder import PgbmConfig, ogm_to_pgbm
     from .pgbm.io import save_pgbm
@@ -349,6 +359,8 @@ def run_ogm2pgbm(
 
 
 def _fov_deg(lidar) -> float:
+    import numpy as np
+
     full = lidar.num_beams * lidar.angle_increment
     span = (lidar.num_beams - 1) * lidar.angle_increment
     return 360.0 if abs(full - 2 * np.pi) < 1e-9 else float(np.degrees(span))
@@ -382,6 +394,28 @@ def _cmd_ogm2pgbm(args: argparse.Namespace) -> int:
     print(f"time         {s['time_s']:.2f} s (ray casting {s['timings']['raycast_s']:.2f} s "
           "with JIT)")
     print(f"wrote        {', '.join(s['files'])}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# configs
+# --------------------------------------------------------------------------------------
+def _cmd_configs(args: argparse.Namespace) -> int:
+    from .configfiles import config_path, list_configs
+
+    if args.name:
+        path = config_path(args.name)
+        print(f"# {path}")
+        print(path.read_text(encoding="utf-8"), end="")
+        return 0
+    configs = list_configs()
+    pad = max(len(c.name) for c in configs) + 2
+    for c in configs:
+        print(f"{c.name:<{pad}}{c.description}")
+        if c.use:
+            print(" " * pad + f"use: {c.use}")
+    print(f"\n{len(configs)} built-in configs in {configs[0].path.parent}; "
+          "`ogm2pgbm-jax configs NAME` prints one (copy it to edit)")
     return 0
 
 
@@ -471,6 +505,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-outside", action="store_true",
                    help="cover free space outside the building too (no leak detection)")
     p.set_defaults(func=_cmd_ogm2pgbm)
+
+    p = sub.add_parser(
+        "configs",
+        help="list the built-in parameter files (or print one)",
+        description=(
+            "The parameter files installed with the package: the paper's AMCL and GMCL "
+            "settings, recovery variants, nav2's defaults, the GBL's, the simulator's and the "
+            "reference laser's. Every --config / --gbl-config option and og.amcl(...), "
+            "og.gmcl(...) take their names (a file of that name in the working folder wins). "
+            "Without NAME: one line each, with the option it goes with; with NAME: its text."
+        ),
+    )
+    p.add_argument("name", nargs="?", default=None, metavar="NAME",
+                   help="print this config (e.g. amcl_paper)")
+    p.set_defaults(func=_cmd_configs)
 
     # Subcommands that live with their subsystem: each module has register(subparsers), and
     # its handlers take the parsed args and return an exit code.

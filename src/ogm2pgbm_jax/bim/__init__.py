@@ -5,19 +5,16 @@ ROS-style maps in one common frame (:mod:`.convert` explains the method); ``writ
 them; ``synthetic_office(path)`` writes the package's own test and demo building.
 """
 
-from .convert import (
-    LIDAR_HEIGHT,
-    GridFrame,
-    IfcMaps,
-    RampRegion,
-    SkippedStorey,
-    StoreyMap,
-    ifc_to_maps,
-    merge_maps,
-)
-from .model import DEFAULT_EXCLUDED_CLASSES, DEFAULT_OBSTACLE_CLASSES, IfcModelError, Storey
-from .output import render_preview, write_maps
-from .synthetic import SyntheticPlan, synthetic_office, synthetic_office_plan
+from .._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(__name__, globals(), {
+    ".convert": ["LIDAR_HEIGHT", "GridFrame", "IfcMaps", "RampRegion", "SkippedStorey",
+                 "StoreyMap", "ifc_to_maps", "merge_maps"],
+    ".model": ["DEFAULT_EXCLUDED_CLASSES", "DEFAULT_OBSTACLE_CLASSES", "IfcModelError", "Storey"],
+    ".output": ["render_preview", "write_maps"],
+    ".synthetic": ["SyntheticPlan", "synthetic_office", "synthetic_office_plan"],
+})
+
 
 __all__ = [
     "DEFAULT_EXCLUDED_CLASSES",

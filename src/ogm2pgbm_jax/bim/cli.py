@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 from ..errors import ParameterError
-from .convert import LIDAR_HEIGHT
-from .model import DEFAULT_OBSTACLE_CLASSES, GEOMETRY_LIBRARIES, GEOMETRY_LIBRARY
+from .defaults import (DEFAULT_OBSTACLE_CLASSES, GEOMETRY_LIBRARIES, GEOMETRY_LIBRARY,
+                       LIDAR_HEIGHT)
 
 SYNTHETIC_NAME = "synthetic_office.ifc"
 
@@ -24,12 +25,10 @@ def _progress(msg: str) -> None:
 
 def run_ifc2ogm(args: argparse.Namespace) -> int:
     """Handler of ``ogm2pgbm-jax ifc2ogm``."""
-    from .convert import ifc_to_maps
+    from .._fileio import check_output_dir
     from .output import write_maps
 
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"output {out} exists and is not a folder")
+    out = check_output_dir(Path(args.output))
     model = args.model
     if model is None:
         from .synthetic import synthetic_office
@@ -38,7 +37,18 @@ def run_ifc2ogm(args: argparse.Namespace) -> int:
         if not model.exists():
             _progress(f"no model given: writing the built-in synthetic office to {model}")
             synthetic_office(model)
-    maps = ifc_to_maps(
+    with warnings.catch_warnings():  # printed below, as one line each
+        warnings.simplefilter("ignore")
+        maps = _convert(args, model)
+    files = write_maps(maps, out, preview=args.preview)
+    _report(maps, model, out, files)
+    return 0
+
+
+def _convert(args: argparse.Namespace, model: Path):
+    from .convert import ifc_to_maps
+
+    return ifc_to_maps(
         model,
         resolution=args.resolution,
         cut_height=args.cut_height,
@@ -52,7 +62,9 @@ def run_ifc2ogm(args: argparse.Namespace) -> int:
         geometry_library=args.geometry_library,
         progress=_progress,
     )
-    files = write_maps(maps, out, preview=args.preview)
+
+
+def _report(maps, model: Path, out: Path, files: list) -> None:
     fr = maps.frame
     print(f"model       {model} ({maps.schema}, {maps.unit_scale:g} m per unit)")
     print(f"frame       {fr.shape[1]} x {fr.shape[0]} cells at {fr.resolution:g} m/cell, "
@@ -71,7 +83,8 @@ def run_ifc2ogm(args: argparse.Namespace) -> int:
     print(f"time        {t['total']:.2f} s (geometry {t['geometry']:.2f} s, cutting and "
           f"rasterising {t['storeys']:.2f} s)")
     print(f"wrote       {len(files)} files to {out}/")
-    return 0
+    for note in maps.warnings:
+        print(f"ogm2pgbm-jax: warning: {note}", file=sys.stderr)
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:

@@ -38,6 +38,7 @@ import hashlib
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..maps.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, world_to_grid
 from ..maps.io import MAX_CELLS
+from .defaults import LIDAR_HEIGHT
 from .model import (
     GEOMETRY_LIBRARIES,
     GEOMETRY_LIBRARY,
@@ -66,12 +68,9 @@ from .model import (
 )
 from .section import SectionRaster, cut_triangles
 
-#: Default cut height above each storey's floor, metres: the scan plane of the simulated
-#: robot's LiDAR (a Hokuyo UST-10LX on top of the Robotnik SUMMIT-XL base, whose body is about
-#: 0.4 m tall), taken as 0.35 m.  This is the project's value, not a datum of the paper; the
-#: simulator should use the same one.  It lies off the usual 0.1 m grid of modelled sills and
-#: parapets (IfcOpenHouse's window sills are at 0.40 m), so a cut rarely grazes a face.
-LIDAR_HEIGHT = 0.35
+
+#: A storey map whose known cells are obstacles at least this often gets a warning.
+MOSTLY_OCCUPIED = 0.9
 
 #: Floors inclined by more than this (degrees) are cut parallel to themselves.
 MIN_TILT_DEG = 0.5
@@ -171,6 +170,13 @@ class StoreyMap:
         return {"free": int((d == FREE).sum()), "occupied": int((d == OCCUPIED).sum()),
                 "unknown": int((d == UNKNOWN).sum())}
 
+    @property
+    def occupied_fraction(self) -> float:
+        """Share of the storey's known (free or occupied) cells that are obstacles."""
+        c = self.counts
+        known = c["free"] + c["occupied"]
+        return c["occupied"] / known if known else 1.0
+
 
 @dataclasses.dataclass(frozen=True)
 class SkippedStorey:
@@ -195,6 +201,8 @@ class IfcMaps:
         storeys: the storey maps, in elevation order.
         skipped: storeys without a map (only when all storeys were requested).
         merged: the merged map (``merge=True``), else None; ``merged_from``: its storeys.
+        warnings: one line per storey map that is almost all obstacle (see
+            :data:`MOSTLY_OCCUPIED`): the cut passed through solid elements there.
         timings: seconds per stage: open (read the file, storeys, classes), geometry
             (roles + triangulation), storeys (everything per storey, of which cut = plane
             sections, raster = cells, classify = indoor / outdoor), merge, total.
@@ -213,6 +221,7 @@ class IfcMaps:
     merged: OccupancyGrid | None
     merged_from: tuple[str, ...]
     timings: dict[str, float]
+    warnings: tuple[str, ...] = ()
 
     def __getitem__(self, name: str) -> StoreyMap:
         """The map of a storey by name, slug or GlobalId."""
@@ -678,6 +687,13 @@ def ifc_to_maps(
             f"occupied cells" + (f", {len(ramps)} slanted region(s)" if ramps else ""))
     for s in skipped:
         say(f"  skipped {s.storey.name}: {s.reason}")
+    notes = tuple(
+        f"storey {m.name!r}: {100 * m.occupied_fraction:.0f} % of its mapped cells are obstacles "
+        f"(the cut at z = {m.cut_z:.3f} m runs through solid elements: a roof, a slab or the "
+        "ground at that height?); check --cut-height, or leave the storey out with --storey"
+        for m in maps if m.occupied_fraction >= MOSTLY_OCCUPIED)
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
     timings["storeys"] = time.perf_counter() - t0
     timings.update(clock)
     if not maps:
@@ -702,5 +718,6 @@ def ifc_to_maps(
         merged=merged,
         merged_from=tuple(m.name for m in maps) if merge else (),
         timings=timings,
+        warnings=notes,
     )
 

@@ -39,35 +39,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import Ogm2PgbmError, ParameterError
-
-#: Classes whose elements are obstacles where the cutting plane crosses them.  The issue's
-#: permanent structure (walls, columns, curtain walls, stairs, railings, proxies) plus slabs
-#: and ramps: a slab or ramp cut at LiDAR height is a solid obstacle for the sensor (the
-#: front of a raised floor, a ramp seen from below it), and a floor itself is never cut.
-DEFAULT_OBSTACLE_CLASSES: tuple[str, ...] = (
-    "IfcWall",
-    "IfcColumn",
-    "IfcCurtainWall",
-    "IfcStair",
-    "IfcStairFlight",
-    "IfcRailing",
-    "IfcBuildingElementProxy",
-    "IfcSlab",
-    "IfcRamp",
-    "IfcRampFlight",
-)
-
-#: Classes never in the obstacle layer unless included explicitly (also when they are parts of
-#: an obstacle aggregate, e.g. a door in a curtain wall).
-DEFAULT_EXCLUDED_CLASSES: tuple[str, ...] = (
-    "IfcDoor",
-    "IfcWindow",
-    "IfcSpace",
-    "IfcOpeningElement",
-    "IfcFurnishingElement",
-    "IfcVirtualElement",
-    "IfcAnnotation",
-    "IfcSite",
+from .defaults import (  # noqa: F401 (re-exported)
+    DEFAULT_EXCLUDED_CLASSES,
+    DEFAULT_OBSTACLE_CLASSES,
+    GEOMETRY_LIBRARIES,
+    GEOMETRY_LIBRARY,
 )
 
 _FLOOR_CLASSES = ("IfcSlab", "IfcRamp", "IfcRampFlight")
@@ -102,15 +78,44 @@ def open_ifc(path: str | os.PathLike):
             f"{path}: not an IFC file (expected an ISO-10303-21 STEP file starting "
             "with 'ISO-10303-21;')"
         )
+    step = suffix not in (".ifczip", ".ifcxml")
+    if step:
+        data = path.read_bytes()
+        if not data.rstrip().endswith(b"END-ISO-10303-21;"):
+            raise IfcModelError(f"{path}: truncated IFC file (it does not end with "
+                                "'END-ISO-10303-21;'): was the copy or download cut short?")
     try:
         model = ifcopenshell.open(str(path))
     except Exception as exc:  # IfcOpenShell raises its own Error, RuntimeError, ...
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise IfcModelError(f"{path}: not a readable IFC file ({first})") from None
+    if step:
+        _check_complete(path, data, model)
     if model.schema not in ("IFC2X3", "IFC4", "IFC4X3", "IFC4X3_ADD2"):
         raise IfcModelError(f"{path}: IFC schema {model.schema} is not supported "
                             "(IFC2X3, IFC4, IFC4X3)")
     return model
+
+
+# An entity instance of the STEP file: "#12=IFCWALL(" (references are "#12," or "#12)").
+_INSTANCE = re.compile(rb"#(\d+)\s*=\s*[A-Za-z]")
+
+
+def _check_complete(path: Path, data: bytes, model) -> None:
+    """IfcOpenShell stops reading at a syntax error and keeps what came before, silently:
+    compare the entity instances of the file with the ones it read."""
+    found = _INSTANCE.findall(data)
+    read = len(model.entity_names())
+    if read >= len(found):
+        return
+    have = {e.id() for e in model}
+    for match in _INSTANCE.finditer(data):
+        if int(match.group(1)) not in have:
+            line = data.count(b"\n", 0, match.start()) + 1
+            raise IfcModelError(
+                f"{path}: IfcOpenShell read {read} of the file's {len(found)} entities and "
+                f"stopped near line {line} (#{match.group(1).decode()}): a syntax error there, "
+                "or the file is damaged")
 
 
 def unit_scale(model) -> float:
@@ -446,11 +451,7 @@ def classify_elements(model, rules: ClassRules) -> list[tuple[object, Element]]:
     return out
 
 
-#: IfcOpenShell's geometry kernel: CGAL's simple kernel for what it supports (extrusions,
-#: faceted breps, ...), Open CASCADE for the rest.  With opening booleans off, this hybrid
-#: gives the same elements 3-5x faster than Open CASCADE alone (benchmarks/bench_ifc.py).
-GEOMETRY_LIBRARY = "hybrid-cgal-simple-opencascade"
-GEOMETRY_LIBRARIES = ("hybrid-cgal-simple-opencascade", "opencascade", "cgal")
+
 
 
 def triangulate(model, entries: list[tuple[object, Element]], num_threads: int = 1,

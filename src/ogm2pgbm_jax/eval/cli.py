@@ -23,6 +23,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if args.seeds is not None and (args.seeds < 1):
         raise ParameterError(f"--seeds must be an integer >= 1, got {args.seeds}")
+    if args.seed is not None and args.seed < 0:
+        raise ParameterError(f"--seed must be an integer >= 0, got {args.seed}")
     if args.coordinator or args.num_processes > 1:
         from .distributed import initialize
 
@@ -89,9 +91,9 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
         raise ParameterError(f"--gbl-starts must be an integer >= 1, got {args.gbl_starts}")
     if args.duration is not None and not args.duration > 0:
         raise ParameterError(f"--duration must be > 0 s, got {args.duration}")
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"output {out} exists and is not a directory")
+    from .._fileio import check_output_dir
+
+    out = check_output_dir(Path(args.output))
     if (out / "robustness.json").exists() and not args.force:
         raise ParameterError(f"{out} already holds robustness.json; use --force to overwrite "
                              "or choose another -o")
@@ -179,7 +181,8 @@ def register(subparsers: Any) -> None:
                    help="write into OUTDIR even if it holds results of another configuration")
     p.add_argument("--no-figures", action="store_true", help="tables and results.json only")
     p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (it is off anyway when stderr is not a terminal)")
+                   help="no progress bar / progress lines (default: a bar on a terminal, else "
+                        "a line at least every 30 s)")
     g = p.add_argument_group("multi-host (one process per host; all take the same options)")
     g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                    help="address of process 0 (jax.distributed)")

@@ -77,7 +77,7 @@ def world_seed_benchmark(grid: Any, pgbm: Any, seeds: Sequence[int], *,
     from ..filters import run_filter
     from ..gbl import default_gmcl, run_gbl, run_gmcl_gbl
     from ..sim import SimConfig, simulate
-    from ..sim.simulate import SUITE_AGENTS
+    from ..sim.pipeline import SUITE_AGENTS
 
     _check(worlds, seeds, starts, duration)
     seeds = [int(s) for s in seeds]

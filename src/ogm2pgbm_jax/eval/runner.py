@@ -37,25 +37,23 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import __version__
+from .._fileio import check_output_dir as check_dir
+from ..configfiles import read_config
 from ..errors import ParameterError
+from ..filters.config import IGNORED_NAMES, VALID_NAMES
+from ..progress import Progress
 
-# The paper's filter settings (configs/amcl_paper.yaml, configs/gmcl_paper.yaml; ROS 1 names).
-_COMMON = dict(
-    odom_model_type="omni", odom_alpha1=0.2, odom_alpha2=0.2, odom_alpha3=0.8, odom_alpha4=0.2,
-    odom_alpha5=0.1, laser_model_type="likelihood_field", laser_max_beams=30, laser_z_hit=0.5,
-    laser_z_short=0.05, laser_z_max=0.05, laser_z_rand=0.5, laser_sigma_hit=0.2,
-    laser_lambda_short=0.1, laser_likelihood_max_dist=2.5, min_particles=500, kld_err=0.01,
-    kld_z=0.99, update_min_d=0.2, update_min_a=0.5, resample_interval=1,
-    recovery_alpha_slow=0.0, recovery_alpha_fast=0.0,
-)
-PAPER_AMCL: dict[str, Any] = {**_COMMON, "max_particles": 5000}
-PAPER_GMCL: dict[str, Any] = {
-    **_COMMON, "max_particles": 2000, "use_optimal_filter": True, "use_intelligent_filter": True,
-    "use_self_adaptive": True, "use_kld_sampling": True, "N_aux_particles": 10,
-    "crossover_alpha": 0.5, "mutation_probability": 0.1, "energy_map_resolution_x": 0.2,
-    "energy_map_resolution_y": 0.2, "energy_threshold_value": 0.05,
-    "selective_resampling": False,
-}
+
+def _paper_settings(name: str) -> dict[str, Any]:
+    """The filter parameters of a built-in paper config (ROS 1 names, the ignored frame ids
+    and rates left out): the files are the one place that holds the paper's settings."""
+    _, data = read_config(name, "filter config")
+    return {k: v for k, v in data.items() if k in VALID_NAMES and k not in IGNORED_NAMES}
+
+
+# The paper's filter settings: configs/amcl_paper.yaml and configs/gmcl_paper.yaml.
+PAPER_AMCL: dict[str, Any] = _paper_settings("amcl_paper")
+PAPER_GMCL: dict[str, Any] = _paper_settings("gmcl_paper")
 
 SEQUENCES = ("1-1", "1-2", "2-1", "2-2", "3-1", "3-2")
 METHODS = ("amcl", "gmcl", "gbl", "gmcl+gbl")
@@ -523,8 +521,7 @@ MANIFEST = "reproduce.json"
 
 def check_output_dir(out: Path, fingerprint: str, force: bool) -> None:
     """Refuse an output folder holding results of another configuration (unless ``force``)."""
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"output {out} exists and is not a directory")
+    check_dir(out)
     man = out / MANIFEST
     if man.exists():
         try:
@@ -538,11 +535,6 @@ def check_output_dir(out: Path, fingerprint: str, force: bool) -> None:
     elif (out / "results.json").exists() and not force:
         raise ParameterError(f"{out} holds results.json of an unknown configuration; use "
                              "--force to overwrite or choose another -o")
-    probe = out
-    while not probe.exists():
-        probe = probe.parent
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ParameterError(f"cannot write output {out}: {probe} is not writable")
 
 
 def _seq_summary(seq: Any) -> dict[str, Any]:
@@ -556,7 +548,7 @@ def prepare_sequences(grid: Any, name: str, out: Path, cfg: ReproduceConfig,
                       log: Callable[[str], None], write: bool = True) -> dict[str, Any]:
     """Simulate (or reuse from ``out/sequences``) the requested sequences of the paper's suite."""
     from ..sim import load_sequence_dir, save_simulation, simulate
-    from ..sim.simulate import SimConfig, suite_configs
+    from ..sim.pipeline import SimConfig, suite_configs
 
     base = SimConfig(duration=float(cfg.duration), seed=int(cfg.sim_seed))
     seq_root = out / "sequences"
@@ -599,6 +591,56 @@ def prepare_sequences(grid: Any, name: str, out: Path, cfg: ReproduceConfig,
     return out_seqs
 
 
+def _prepare(cfg: ReproduceConfig, out: Path, work: Path, rank0: bool, force: bool,
+             timings: dict[str, float], log: Callable[[str], None], prep: Progress):
+    """Stages 1-3 of :func:`reproduce`: building -> map, pose-graph map, sequences."""
+    from .._fileio import write_text_atomic
+    from ..maps.io import save_map
+    from ..pgbm import load_pgbm, ogm_to_pgbm, save_pgbm
+
+    t0 = time.perf_counter()
+    grid, name, bdigest = load_building(cfg.building, work / "building")
+    fingerprint = cfg.fingerprint(bdigest)
+    if rank0:
+        check_output_dir(out, fingerprint, force)
+    work.mkdir(parents=True, exist_ok=True)
+    if rank0:
+        write_text_atomic(out / MANIFEST, json.dumps(
+            {"fingerprint": fingerprint, "config": cfg.to_dict(), "building_digest": bdigest},
+            indent=2) + "\n")
+    timings["building_s"] = time.perf_counter() - t0
+    log(f"[1/4] building: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
+    prep.update()
+    prep.note("pose-graph map")
+
+    t0 = time.perf_counter()
+    save_map(grid, work / "map.yaml")
+    pg_path = work / "map.pgbm"
+    pg_key_path = work / "map.pgbm.key"
+    grid_digest = hashlib.sha256(np.ascontiguousarray(grid.data).tobytes()).hexdigest()[:16]
+    pgbm = None
+    if pg_path.exists() and pg_key_path.exists() and pg_key_path.read_text().strip() == grid_digest:
+        try:
+            pgbm = load_pgbm(pg_path)
+        except Exception as exc:
+            log(f"{pg_path} cannot be read ({exc}); building it again")
+    if pgbm is None:
+        pgbm = ogm_to_pgbm(grid, where=name)
+        save_pgbm(pgbm, pg_path)
+        write_text_atomic(pg_key_path, grid_digest + "\n")
+    timings["pgbm_s"] = time.perf_counter() - t0
+    log(f"[2/4] pose-graph map: {pgbm.num_nodes} nodes, {len(pgbm.submaps)} submaps "
+        f"({timings['pgbm_s']:.1f} s)")
+    prep.update()
+    prep.note("sequences")
+
+    t0 = time.perf_counter()
+    seqs = prepare_sequences(grid, name, work, cfg, log)
+    timings["sequences_s"] = time.perf_counter() - t0
+    prep.update()
+    return grid, name, bdigest, fingerprint, pgbm, seqs
+
+
 def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
               progress: bool | None = None, log: Callable[[str], None] | None = None,
               figures: bool = True) -> dict[str, Any]:
@@ -633,45 +675,16 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
     if rank0:
         check_output_dir(out, "?", True)  # writability only
     timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    grid, name, bdigest = load_building(cfg.building, work / "building")
-    fingerprint = cfg.fingerprint(bdigest)
-    if rank0:
-        check_output_dir(out, fingerprint, force)
-    work.mkdir(parents=True, exist_ok=True)
-    if rank0:
-        write_text_atomic(out / MANIFEST, json.dumps(
-            {"fingerprint": fingerprint, "config": cfg.to_dict(), "building_digest": bdigest},
-            indent=2) + "\n")
-    timings["building_s"] = time.perf_counter() - t0
-    log(f"[1/4] building: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
-
-    from ..maps.io import save_map
-    from ..pgbm import load_pgbm, ogm_to_pgbm, save_pgbm
-
-    t0 = time.perf_counter()
-    save_map(grid, work / "map.yaml")
-    pg_path = work / "map.pgbm"
-    pg_key_path = work / "map.pgbm.key"
-    grid_digest = hashlib.sha256(np.ascontiguousarray(grid.data).tobytes()).hexdigest()[:16]
-    pgbm = None
-    if pg_path.exists() and pg_key_path.exists() and pg_key_path.read_text().strip() == grid_digest:
-        try:
-            pgbm = load_pgbm(pg_path)
-        except Exception as exc:
-            log(f"{pg_path} cannot be read ({exc}); building it again")
-    if pgbm is None:
-        pgbm = ogm_to_pgbm(grid, where=name)
-        save_pgbm(pgbm, pg_path)
-        write_text_atomic(pg_key_path, grid_digest + "\n")
-    timings["pgbm_s"] = time.perf_counter() - t0
-    log(f"[2/4] pose-graph map: {pgbm.num_nodes} nodes, {len(pgbm.submaps)} submaps "
-        f"({timings['pgbm_s']:.1f} s)")
-
-    t0 = time.perf_counter()
-    seqs = prepare_sequences(grid, name, work, cfg, log)
+    # Stages 1-3 print a line each; in a log file a timer line keeps coming every 30 s too.
+    prep = Progress(3, "[1-3/4] prepare", "stages", bar=False,
+                    enabled=progress is not False and rank0 and not sys.stderr.isatty())
+    prep.note("building")
+    try:
+        grid, name, bdigest, fingerprint, pgbm, seqs = _prepare(
+            cfg, out, work, rank0, force, timings, log, prep)
+    finally:
+        prep.close()
     digests = {k: sequence_digest(s) for k, s in seqs.items()}
-    timings["sequences_s"] = time.perf_counter() - t0
     log(f"[3/4] sequences: {', '.join(seqs)} ({cfg.duration:g} s each, "
         f"{timings['sequences_s']:.1f} s)")
 
@@ -688,19 +701,16 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
     # Relative cost per seed and simulated second (measured), for the ETA.
     weight = {"amcl": 1.0, "gmcl": 1.4, "gbl": 5.0, "gmcl+gbl": 6.5}
     total = sum(weight[m] * runner.num_seeds(m) * seqs[s].duration for m, _, s in todo)
-    show = (sys.stderr.isatty() if progress is None else progress) and rank0
-    from tqdm import tqdm
-
-    bar = tqdm(total=max(total, 1e-9), disable=not show, file=sys.stderr, unit="s",
-               desc="[4/4] localize", bar_format="{desc} {bar} {percentage:3.0f}% "
-               "[{elapsed}<{remaining}] {postfix}")
+    # A bar on a terminal, else a line at least every 30 s (weighted seconds of sensor data).
+    bar = Progress(total, "[4/4] localize", "weighted s",
+                   enabled=progress is not False and rank0)
     log(f"[4/4] localization: {len(todo)} jobs (method x mode x sequence), "
         f"{cfg.seeds} seeds per particle filter on {len(jax.devices())} device(s)")
     cells: list[dict[str, Any]] = []
     t_loc = time.perf_counter()
     try:
         for m, mode, s in todo:
-            bar.set_postfix_str(f"{LABELS[m]} {mode} {s}")
+            bar.note(f"{LABELS[m]} {mode} {s}")
             seq = seqs[s]
             jr = runner.run(m, mode, s, seq, digests[s])
             from ..filters.runner import sequence_arrays

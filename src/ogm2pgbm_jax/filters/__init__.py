@@ -21,12 +21,18 @@ Modules: :mod:`.motion` (odometry models), :mod:`.sensor` (laser models), :mod:`
 (nav2 / ROS 1 parameter files), :mod:`.synthetic` (small test sequences).
 """
 
-from .config import GMCL_DEFAULTS, FilterConfig, FilterParams
-from .motion import MOTION_MODELS, sample_odometry
-from .pf import Filter, FilterKernel, FilterMap, FilterState, Info, amcl, gmcl, make_filter
-from .resampling import RESAMPLERS, multinomial, residual, stratified, systematic
-from .runner import RunResult, run_filter, run_filter_arrays, sequence_arrays
-from .sensor import LASER_MODELS
+from .._lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(__name__, globals(), {
+    ".config": ["GMCL_DEFAULTS", "FilterConfig", "FilterParams"],
+    ".motion": ["MOTION_MODELS", "sample_odometry"],
+    ".pf": ["Filter", "FilterKernel", "FilterMap", "FilterState", "Info", "amcl", "gmcl",
+            "make_filter"],
+    ".resampling": ["RESAMPLERS", "multinomial", "residual", "stratified", "systematic"],
+    ".runner": ["RunResult", "run_filter", "run_filter_arrays", "sequence_arrays"],
+    ".sensor": ["LASER_MODELS"],
+})
+
 
 __all__ = [
     "GMCL_DEFAULTS",

@@ -1,11 +1,12 @@
-"""The ``localize`` subcommand: a sequence directory -> AMCL / GMCL / GBL over many runs -> files.
+"""The ``localize`` subcommand: a sequence -> AMCL / GMCL / GBL over many runs -> files.
 
-``ogm2pgbm-jax localize SEQDIR --method amcl|gmcl [--map MAP.yaml] [--seeds 30] [--global]
-[--config YAML] [--set NAME=VALUE ...] -o OUTDIR`` writes ``trajectory_seedNN.tum`` per seed
-(stamps relative to the sequence start, as the sequence's ``groundtruth.tum``) and, when the
-sequence has ground truth, ``metrics.json`` (:func:`run_localization`).
+``ogm2pgbm-jax localize SEQ --method amcl|gmcl [--map MAP.yaml] [--seeds 30] [--global]
+[--config NAME|YAML] [--set NAME=VALUE ...] -o OUTDIR`` writes ``trajectory_seedNN.tum`` per
+seed (stamps relative to the sequence start, as the sequence's ``groundtruth.tum``) and, when
+the sequence has ground truth, ``metrics.json`` (:func:`run_localization`).  Without
+``--config`` the settings fit the sequence's robot (:func:`filter_settings`).
 
-``--method gbl --pgbm MAP.pgbm [--starts 30]`` tracks with the graph-based localizer from
+``--method gbl --pgbm MAP.pgbm [--seeds 30]`` tracks with the graph-based localizer from
 perturbed starts (:func:`ogm2pgbm_jax.gbl.run_gbl`); ``--method gmcl+gbl --pgbm MAP.pgbm``
 localizes globally with GMCL and hands off to it (:func:`ogm2pgbm_jax.gbl.run_gmcl_gbl`).
 Same files; one trajectory per start / seed.
@@ -15,12 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from ..errors import ParameterError
 
@@ -41,65 +41,119 @@ def _parse_sets(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
+def _check_count(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ParameterError(f"{name} must be an integer >= 1, got {value!r}")
+    return value
+
+
+def resolve_runs(method: str, num_seeds: int | None, num_starts: int | None) -> int:
+    """Runs of a ``localize`` call: ``--seeds`` for every method, ``--starts`` its alias for
+    GBL (the perturbed starts); both given and different is an error.  Default 30."""
+    if num_seeds is not None:
+        _check_count("--seeds", num_seeds)
+    if num_starts is not None:
+        _check_count("--starts", num_starts)
+        if method != "gbl":
+            raise ParameterError(f"--starts counts the perturbed starts of --method gbl; "
+                                 f"--method {method} runs --seeds seeds")
+        if num_seeds is not None and num_seeds != num_starts:
+            raise ParameterError(f"--seeds {num_seeds} and --starts {num_starts} disagree; "
+                                 "--starts is an alias of --seeds for gbl, give one")
+    runs = num_seeds if num_seeds is not None else num_starts
+    return 30 if runs is None else runs
+
+
+def filter_settings(method: str, sequence: Any, config: Any, global_localization: bool
+                    ) -> tuple[Any, str]:
+    """(config to load, what it is) for ``method`` (``amcl`` / ``gmcl``) on ``sequence``:
+    ``config`` when given, else the built-in config that fits the sequence's robot
+    (:data:`~.config.DEFAULT_CONFIGS`), else the filter's defaults."""
+    from .config import default_config_name
+
+    if config is not None:
+        return config, f"{config}"
+    name = default_config_name(method, sequence.drive, global_localization)
+    drive = sequence.drive or "of unknown drive"
+    if name is None:
+        base = "nav2's defaults" + (" with GMCL's filters" if method == "gmcl" else "")
+        return None, f"{base} (differential drive; the robot is {drive}; --config to choose)"
+    return name, f"built-in {name} (fits the {drive} robot; --config to choose)"
+
+
+def _warn(msg: str) -> None:
+    print(f"ogm2pgbm-jax: warning: {msg}", file=sys.stderr, flush=True)
+
+
 def run_localization(
     seq_dir: Path, out_dir: Path, method: str = "amcl", map_path: Path | None = None,
-    num_seeds: int = 30, global_localization: bool = False, config: Path | None = None,
+    num_seeds: int | None = None, global_localization: bool = False, config: Any = None,
     overrides: dict[str, Any] | None = None, seed: int = 0,
     initial_pose: tuple[float, float, float] | None = None, pgbm_path: Path | None = None,
-    num_starts: int = 30, perturbation: tuple[float, float] = (0.3, 10.0),
-    gbl_config: Path | None = None, gbl_overrides: dict[str, Any] | None = None,
-    convert_lidar: bool = False, build_pgbm: bool = False,
+    num_starts: int | None = None, perturbation: tuple[float, float] = (0.3, 10.0),
+    gbl_config: Any = None, gbl_overrides: dict[str, Any] | None = None,
+    convert_lidar: bool = False, build_pgbm: bool = False, progress: bool = True,
 ) -> dict[str, Any]:
-    """Run a filter (or the graph-based localizer) over a sequence directory and write
-    trajectories and metrics.
+    """Run a filter (or the graph-based localizer) over a sequence and write trajectories
+    and metrics.
 
-    ``method`` ``gbl`` / ``gmcl+gbl`` need ``pgbm_path`` (or ``build_pgbm``: build it from the
-    map first); ``perturbation`` is (metres, degrees); ``gbl_config`` / ``gbl_overrides`` are
-    :class:`~ogm2pgbm_jax.gbl.GBLConfig` fields.
+    ``seq_dir`` is a sequence directory, a ROS bag or a CARMEN log
+    (:func:`~ogm2pgbm_jax.sim.load_sequence`).  ``num_seeds`` runs (default 30) for every
+    method; for ``gbl`` they are perturbed starts (``num_starts`` is an alias).  Without
+    ``config`` the filter takes the built-in settings that fit the sequence's robot
+    (:func:`filter_settings`).  ``method`` ``gbl`` / ``gmcl+gbl`` need ``pgbm_path`` (or
+    ``build_pgbm``: build it from the map first); ``perturbation`` is (metres, degrees);
+    ``gbl_config`` / ``gbl_overrides`` are :class:`~ogm2pgbm_jax.gbl.GBLConfig` fields.
 
     Returns:
         The ``metrics.json`` content (or, without ground truth, the run's settings).
     """
+    from .._fileio import check_output_dir
+
+    if method not in METHODS:
+        raise ParameterError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
+    runs = resolve_runs(method, num_seeds, num_starts)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParameterError(f"--seed must be an integer >= 0, got {seed!r}")
+    seq_dir, out_dir = Path(seq_dir), check_output_dir(Path(out_dir))
+    if method in ("gbl", "gmcl+gbl"):
+        return _run_gbl_localization(
+            seq_dir, out_dir, method, map_path, pgbm_path, runs, perturbation, config,
+            overrides, gbl_config, gbl_overrides, seed, initial_pose, convert_lidar, build_pgbm,
+            progress)
+
     import jax
 
     from .. import __version__
     from .._fileio import write_text_atomic
     from ..maps.io import load_map
-    from ..sim.sequence import load_sequence_dir
+    from ..sim import load_sequence
+    from .config import motion_model_mismatch
     from .pf import amcl, gmcl
     from .runner import run_filter
 
-    if method not in METHODS:
-        raise ParameterError(f"--method must be one of {', '.join(METHODS)}, got {method!r}")
-    if isinstance(num_seeds, bool) or int(num_seeds) < 1:
-        raise ParameterError(f"--seeds must be at least 1, got {num_seeds!r}")
-    seq_dir = Path(seq_dir)
-    if method in ("gbl", "gmcl+gbl"):
-        return _run_gbl_localization(
-            seq_dir, Path(out_dir), method, map_path, pgbm_path, num_seeds, num_starts,
-            perturbation, config, overrides, gbl_config, gbl_overrides, seed, initial_pose,
-            convert_lidar, build_pgbm)
-    seq = load_sequence_dir(seq_dir)
-    if map_path is None:
-        map_path = seq_dir / "map.yaml"
-        if not map_path.exists():
-            raise ParameterError(f"{seq_dir}: no map.yaml in the sequence; give --map MAP.yaml")
+    seq = load_sequence(seq_dir)
+    map_path = _default_map(seq_dir, map_path, required=True)
     grid = load_map(map_path)
-    factory = amcl if method == "amcl" else gmcl
-    filt = factory(config, **(overrides or {}))
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    chosen, about = filter_settings(method, seq, config, global_localization)
+    filt = (amcl if method == "amcl" else gmcl)(chosen, **(overrides or {}))
+    why = motion_model_mismatch(filt.config, seq.drive)
+    if why:
+        _warn(f"{about.split(' (')[0]}: {why}")
     mode = "global localization" if global_localization else "pose tracking"
     _progress(f"{method}: {seq!r} in {map_path} ({grid.width} x {grid.height} cells), "
-              f"{num_seeds} seeds, {mode}")
+              f"{runs} seeds, {mode}; settings: {about}")
     t0 = time.perf_counter()
-    res = run_filter(jax.random.key(seed), filt, grid, seq, num_seeds=int(num_seeds),
-                     initial_pose=initial_pose, global_localization=global_localization)
+    with _running(f"{method} {mode}", runs, progress):
+        res = run_filter(jax.random.key(seed), filt, grid, seq, num_seeds=runs,
+                         initial_pose=initial_pose, global_localization=global_localization)
     _progress(f"ran in {res.wall_s:.1f} s (compilation included)")
+    out_dir.mkdir(parents=True, exist_ok=True)
     files = _write_trajectories(out_dir, res)
     settings = {
-        "map": str(map_path), "sequence_dir": str(seq_dir), "seed": seed,
-        "config_file": str(config) if config else None, "config": _plain(filt.config.to_dict()),
+        "map": str(map_path), "sequence": str(seq_dir), "seed": seed,
+        "config_file": str(chosen) if chosen is not None else None, "config_source": about,
+        "drive": seq.drive, "config": _plain(filt.config.to_dict()),
         "wall_s": time.perf_counter() - t0, "device": str(jax.devices()[0]),
         "jax": jax.__version__, "version": __version__, "trajectories": files,
     }
@@ -115,32 +169,55 @@ def run_localization(
 METHODS = ("amcl", "gmcl", "gbl", "gmcl+gbl")
 
 
-def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_seeds, num_starts,
-                          perturbation, config, overrides, gbl_config, gbl_overrides, seed,
-                          initial_pose, convert_lidar, build_pgbm) -> dict[str, Any]:
+def _default_map(seq_path: Path, map_path: Path | None, required: bool) -> Path | None:
+    """``--map``, else the sequence directory's ``map.yaml`` (the BIM map)."""
+    if map_path is not None:
+        return Path(map_path)
+    if seq_path.is_dir() and (seq_path / "map.yaml").is_file():
+        return seq_path / "map.yaml"
+    if required:
+        raise ParameterError(f"{seq_path}: no map.yaml with the sequence; give --map MAP.yaml")
+    return None
+
+
+def _running(label: str, runs: int, enabled: bool):
+    """A progress report for one long jitted call (a line at least every 30 s in a log)."""
+    from ..progress import Progress
+
+    class _Done(Progress):
+        def __exit__(self, exc_type, *rest):
+            if exc_type is None:
+                self.update(self.total)
+            super().__exit__(exc_type, *rest)
+
+    return _Done(runs, label, "runs", enabled=enabled, bar=False)
+
+
+def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, runs, perturbation,
+                          config, overrides, gbl_config, gbl_overrides, seed, initial_pose,
+                          convert_lidar, build_pgbm, progress) -> dict[str, Any]:
     import dataclasses
 
     import jax
+    import numpy as np
 
     from .. import __version__
     from .._fileio import write_text_atomic
-    from ..gbl import run_gbl, run_gmcl_gbl
+    from ..gbl import check_lidar, check_map_frame, run_gbl, run_gmcl_gbl
     from ..gbl.tracker import load_config
     from ..maps.io import load_map
     from ..pgbm.io import load_pgbm
-    from ..sim.sequence import load_sequence_dir
+    from ..sim import load_sequence
+    from .config import motion_model_mismatch
     from .pf import gmcl
 
-    if isinstance(num_starts, bool) or int(num_starts) < 1:
-        raise ParameterError(f"--starts must be at least 1, got {num_starts!r}")
     cfg = load_config(gbl_config, **(gbl_overrides or {}))
-    seq = load_sequence_dir(seq_dir)
-    if map_path is None and (seq_dir / "map.yaml").exists():
-        map_path = seq_dir / "map.yaml"
+    seq = load_sequence(seq_dir)
+    map_path = _default_map(seq_dir, map_path, required=False)
     grid = load_map(map_path) if map_path is not None else None
     if method == "gmcl+gbl" and grid is None:
-        raise ParameterError(f"{seq_dir}: no map.yaml in the sequence; --method gmcl+gbl needs "
-                             "--map MAP.yaml for GMCL")
+        raise ParameterError(f"{seq_dir}: no map.yaml with the sequence; --method gmcl+gbl "
+                             "needs --map MAP.yaml for GMCL")
     if pgbm_path is not None:
         pgbm = load_pgbm(pgbm_path)
         pgbm_source = str(pgbm_path)
@@ -159,12 +236,9 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_see
         raise ParameterError(f"--method {method} needs the pose-graph map: --pgbm MAP.pgbm "
                              "(build one with `ogm2pgbm-jax ogm2pgbm MAP.yaml`), or "
                              "--build-pgbm to build it from the map now")
-    from ..gbl import check_lidar, check_map_frame
-
     check_lidar(pgbm, seq.lidar, f"{seq_dir}", convert=convert_lidar)
     if grid is not None:
         check_map_frame(pgbm, grid, str(map_path))
-    out_dir.mkdir(parents=True, exist_ok=True)
     key = jax.random.key(seed)
     t0 = time.perf_counter()
     if method == "gbl":
@@ -174,28 +248,33 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_see
             raise ParameterError(f"--perturbation expects METRES DEGREES, got "
                                  f"{perturbation!r}") from None
         _progress(f"gbl: {seq!r} on {pgbm_source} ({len(pgbm.submaps)} submaps), "
-                  f"{num_starts} starts perturbed by {dxy:g} m / {ddeg:g} deg")
-        res = run_gbl(key, pgbm, seq, num_starts=int(num_starts),
-                      perturbation=(dxy, float(np.radians(ddeg))), config=cfg, grid=grid,
-                      initial_pose=initial_pose, convert_lidar=convert_lidar)
-        runs = int(num_starts)
+                  f"{runs} starts perturbed by {dxy:g} m / {ddeg:g} deg")
+        with _running("gbl pose tracking", runs, progress):
+            res = run_gbl(key, pgbm, seq, num_starts=runs,
+                          perturbation=(dxy, float(np.radians(ddeg))), config=cfg, grid=grid,
+                          initial_pose=initial_pose, convert_lidar=convert_lidar)
         extra: dict[str, Any] = {"num_starts": runs, "perturbation": [dxy, ddeg]}
     else:
-        filt = gmcl(config, **(overrides or {}))
-        _progress(f"gmcl+gbl: {seq!r} in {map_path} and {pgbm_source}, {num_seeds} seeds, "
-                  "global localization")
-        res = run_gmcl_gbl(key, pgbm, grid, seq, num_seeds=int(num_seeds), gmcl=filt,
-                           config=cfg, convert_lidar=convert_lidar)
-        runs = int(num_seeds)
-        extra = {"gmcl_config": _plain(filt.config.to_dict()),
+        chosen, about = filter_settings("gmcl", seq, config, True)
+        filt = gmcl(chosen, **(overrides or {}))
+        why = motion_model_mismatch(filt.config, seq.drive)
+        if why:
+            _warn(f"{about.split(' (')[0]}: {why}")
+        _progress(f"gmcl+gbl: {seq!r} in {map_path} and {pgbm_source}, {runs} seeds, "
+                  f"global localization; GMCL settings: {about}")
+        with _running("gmcl+gbl global localization", runs, progress):
+            res = run_gmcl_gbl(key, pgbm, grid, seq, num_seeds=runs, gmcl=filt, config=cfg,
+                               convert_lidar=convert_lidar)
+        extra = {"gmcl_config_source": about, "gmcl_config": _plain(filt.config.to_dict()),
                  "handoff_index": res.info.handoff_index.tolist(),
                  "handoff_time_s": [None if h < 0 else float(res.stamps[h])
                                     for h in res.info.handoff_index]}
     _progress(f"ran in {res.wall_s:.1f} s (compilation included)")
+    out_dir.mkdir(parents=True, exist_ok=True)
     files = _write_trajectories(out_dir, res)
     settings = {
         "map": str(map_path) if map_path else None, "pgbm": pgbm_source,
-        "sequence_dir": str(seq_dir), "seed": seed,
+        "sequence": str(seq_dir), "seed": seed, "drive": seq.drive,
         "gbl_config_file": str(gbl_config) if gbl_config else None,
         "gbl_config": _plain({k: list(v) if isinstance(v, tuple) else v
                               for k, v in dataclasses.asdict(cfg).items()}),
@@ -212,9 +291,10 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, num_see
     return out
 
 
-
 def _write_trajectories(out_dir: Path, res: Any) -> list[str]:
     """One TUM file per seed / start of ``res`` in ``out_dir``; returns their names."""
+    import numpy as np
+
     from .._fileio import write_text_atomic
     from ..sim.sequence import format_tum
 
@@ -225,8 +305,10 @@ def _write_trajectories(out_dir: Path, res: Any) -> list[str]:
         files.append(name)
     return files
 
+
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in d.items()}
 
 
 def _cmd_localize(args: argparse.Namespace) -> int:
@@ -235,7 +317,7 @@ def _cmd_localize(args: argparse.Namespace) -> int:
         args.global_localization, args.config, _parse_sets(args.set), args.seed,
         tuple(args.initial_pose) if args.initial_pose else None, args.pgbm, args.starts,
         tuple(args.perturbation), args.gbl_config, _parse_sets(args.gbl_set),
-        args.convert_lidar, args.build_pgbm,
+        args.convert_lidar, args.build_pgbm, progress=not args.no_progress,
     )
     if "summary" in out:
         s = out["summary"]
@@ -258,57 +340,66 @@ def register(subparsers: Any) -> None:
         help="run AMCL, GMCL or the graph-based localizer over a sequence, many runs in one call",
         description=(
             "Localize a robot along a recorded or simulated sequence (a directory written by "
-            "the simulator: scans.npz, odometry.tum, groundtruth.tum, meta.yaml) in an "
-            "occupancy grid map with AMCL (nav2_amcl) or GMCL, running every seed at once "
-            "in JAX. Writes one TUM trajectory per seed and metrics.json: per seed the "
-            "translational / rotational RMSE of the absolute pose error over the converged "
-            "part, the convergence time (first estimate within 0.5 m of the ground truth) "
-            "and failure (not converged within the first 95 % of the sequence), and their "
-            "mean / median / std. Parameters: a nav2 (amcl: ros__parameters: ...), ROS 1 "
-            "amcl or GMCL parameter file (--config; see configs/) and --set NAME=VALUE. "
+            "the simulator: scans.npz, odometry.tum, groundtruth.tum, meta.yaml; a ROS bag or "
+            "a CARMEN log) in an occupancy grid map with AMCL (nav2_amcl) or GMCL, running "
+            "every seed at once in JAX. Writes one TUM trajectory per seed and metrics.json: "
+            "per seed the translational / rotational RMSE of the absolute pose error from "
+            "convergence on, the convergence time (from when the error stays within 0.5 m), "
+            "success (converged, lost for at most 5 % of the run, within 0.5 m at the end), "
+            "and their median over the successful and over all runs, plus the paper's rule. "
+            "Settings: without --config, the built-in ones that fit the sequence's robot "
+            "(holonomic, e.g. the simulator's: the paper's amcl_paper / gmcl_paper, with "
+            "recovery for --global; differential or unknown: nav2's defaults), printed at the "
+            "start; --config takes a built-in name (`ogm2pgbm-jax configs` lists them) or a "
+            "nav2 / ROS 1 amcl / GMCL parameter file, --set NAME=VALUE overrides one value. "
             "--method gbl tracks with the sliding-window graph-based localizer on a pose-graph "
-            "map (--pgbm, from `ogm2pgbm-jax ogm2pgbm`) from --starts starts perturbed by "
+            "map (--pgbm, from `ogm2pgbm-jax ogm2pgbm`) from --seeds starts perturbed by "
             "--perturbation metres / degrees around the first ground-truth pose (start 0 "
             "unperturbed); --method gmcl+gbl localizes globally with GMCL (--config, --set) and "
             "hands each seed off to the GBL once GMCL's x, y and yaw variances are all below "
-            "0.05. GBL parameters: --gbl-config (configs/gbl.yaml) and --gbl-set NAME=VALUE."
+            "0.05. GBL parameters: --gbl-config (e.g. gbl_clutter) and --gbl-set NAME=VALUE."
         ),
     )
-    p.add_argument("sequence", metavar="SEQDIR", help="sequence directory")
+    p.add_argument("sequence", metavar="SEQ",
+                   help="sequence directory, ROS bag or CARMEN log")
     p.add_argument("--method", choices=METHODS, default="amcl",
                    help="particle filter, graph-based localizer (gbl) or GMCL handing off to "
                         "it (gmcl+gbl) (default amcl)")
-    p.add_argument("--pgbm", type=Path, default=None, metavar="MAP.pgbm",
-                   help="pose-graph map for gbl / gmcl+gbl")
-    p.add_argument("--build-pgbm", action="store_true",
-                   help="gbl / gmcl+gbl without --pgbm: build the pose-graph map from the map "
-                        "first (slow; says so)")
-    p.add_argument("--starts", type=int, default=30,
-                   help="gbl: perturbed starts run together (default 30)")
-    p.add_argument("--perturbation", type=float, nargs=2, default=(0.3, 10.0),
-                   metavar=("METRES", "DEGREES"),
-                   help="gbl: start offsets, distance in metres and turn in degrees "
-                        "(default 0.3 10)")
-    p.add_argument("--gbl-config", type=Path, default=None, metavar="YAML",
-                   help="graph-based localizer parameters (GBLConfig names, configs/gbl.yaml)")
-    p.add_argument("--gbl-set", action="append", metavar="NAME=VALUE",
-                   help="override one GBL parameter (repeatable), e.g. --gbl-set window=10")
-    p.add_argument("--convert-lidar", action="store_true",
-                   help="gbl: accept a pose-graph map built with another lidar spec (returns "
-                        "beyond the map's range are dropped)")
-    p.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
-                   help="map to localize in (default: SEQDIR/map.yaml, the BIM map)")
-    p.add_argument("--seeds", type=int, default=30,
-                   help="runs with different seeds (default 30; gmcl+gbl too)")
-    p.add_argument("--seed", type=int, default=0, help="root random seed (default 0)")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="runs, each with its own seed (default 30); for gbl: perturbed starts")
+    p.add_argument("--starts", type=int, default=None,
+                   help="gbl: an alias of --seeds")
+    p.add_argument("--seed", type=int, default=0, help="root random seed >= 0 (default 0)")
     p.add_argument("--global", dest="global_localization", action="store_true",
                    help="global localization: start without a pose (default: pose tracking "
                         "from the ground truth's first pose)")
     p.add_argument("--initial-pose", type=float, nargs=3, metavar=("X", "Y", "YAW"),
                    default=None, help="start pose for pose tracking (metres, radians)")
-    p.add_argument("--config", type=Path, default=None, metavar="YAML",
-                   help="filter parameters (nav2, ROS 1 amcl or GMCL names)")
+    p.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
+                   help="map to localize in (default: SEQDIR/map.yaml, the BIM map)")
+    p.add_argument("--config", type=Path, default=None, metavar="NAME|YAML",
+                   help="filter parameters: a built-in name (amcl_paper, gmcl_recovery, ...) "
+                        "or a nav2 / ROS 1 amcl / GMCL file (default: fits the robot)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override one parameter (repeatable), e.g. --set max_particles=5000")
+    p.add_argument("--pgbm", type=Path, default=None, metavar="MAP.pgbm",
+                   help="pose-graph map for gbl / gmcl+gbl")
+    p.add_argument("--build-pgbm", action="store_true",
+                   help="gbl / gmcl+gbl without --pgbm: build the pose-graph map from the map "
+                        "first (slow; says so)")
+    p.add_argument("--perturbation", type=float, nargs=2, default=(0.3, 10.0),
+                   metavar=("METRES", "DEGREES"),
+                   help="gbl: start offsets, distance in metres and turn in degrees "
+                        "(default 0.3 10)")
+    p.add_argument("--gbl-config", type=Path, default=None, metavar="NAME|YAML",
+                   help="graph-based localizer parameters: a built-in name (gbl, gbl_clutter) "
+                        "or a YAML file of GBLConfig names")
+    p.add_argument("--gbl-set", action="append", metavar="NAME=VALUE",
+                   help="override one GBL parameter (repeatable), e.g. --gbl-set window=10")
+    p.add_argument("--convert-lidar", action="store_true",
+                   help="gbl: accept a pose-graph map built with another lidar spec (returns "
+                        "beyond the map's range are dropped)")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress lines (default: a line at least every 30 s)")
     p.set_defaults(func=_cmd_localize)

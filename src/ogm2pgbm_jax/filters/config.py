@@ -29,6 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..configfiles import read_config
 from ..errors import ParameterError
 from .motion import MOTION_MODELS
 from .resampling import RESAMPLERS
@@ -145,6 +146,7 @@ _NAV2_ROBOT_MODELS = {
     "differential": "diff-corrected", "omnidirectional": "omni-corrected",
     "omni": "omni-corrected", "diff": "diff-corrected",
 }
+IGNORED_NAMES = _IGNORED
 VALID_NAMES = tuple(sorted(set(_FIELDS) | set(_ALIASES) | set(_SPECIAL) | _IGNORED))
 
 
@@ -380,17 +382,9 @@ class FilterConfig:
     @classmethod
     def from_yaml(cls, path: str | os.PathLike, base: dict[str, Any] | None = None
                   ) -> FilterConfig:
-        """Read a nav2 (``<node>: ros__parameters: ...``), ROS 1 or flat parameter file."""
-        import yaml
-
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ParameterError(f"{path}: config file not found") from None
-        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ParameterError(f"{path}: not a readable YAML file ({first})") from None
+        """Read a nav2 (``<node>: ros__parameters: ...``), ROS 1 or flat parameter file, or
+        a built-in config by name (``"amcl_paper"``, :mod:`ogm2pgbm_jax.configfiles`)."""
+        path, data = read_config(path, "filter config")
         return cls.from_dict(unwrap_ros_parameters(data, str(path)), where=str(path), base=base)
 
 
@@ -486,3 +480,38 @@ def canonical_parameters(d: dict[str, Any], where: str = "filter config") -> dic
                 and isinstance(v, float) and v.is_integer():
             values[k] = int(v)
     return values
+
+
+# --------------------------------------------------------------------------------------
+# settings that fit the robot
+# --------------------------------------------------------------------------------------
+#: The built-in config (``ogm2pgbm_jax/configs``) ``localize`` runs when none is given, by the
+#: sequence's drive, method and mode; None = the filter's defaults (nav2's, differential
+#: drive).  Holonomic: the paper's settings, which track best on the simulator's robot
+#: (README, "Default settings"), with recovery for global localization.
+DEFAULT_CONFIGS: dict[tuple[str | None, str, bool], str | None] = {
+    ("holonomic", "amcl", False): "amcl_paper",
+    ("holonomic", "amcl", True): "amcl_recovery",
+    ("holonomic", "gmcl", False): "gmcl_paper",
+    ("holonomic", "gmcl", True): "gmcl_recovery",
+}
+
+
+def default_config_name(method: str, drive: str | None, global_localization: bool = False
+                        ) -> str | None:
+    """The built-in config that fits a robot of ``drive`` (``"holonomic"``,
+    ``"differential"`` or None) for ``method`` (``"amcl"`` / ``"gmcl"``); None = the
+    filter's own defaults."""
+    return DEFAULT_CONFIGS.get((drive, method, bool(global_localization)))
+
+
+def motion_model_mismatch(config: FilterConfig, drive: str | None) -> str | None:
+    """Why ``config``'s odometry model does not fit a robot of ``drive``, or None."""
+    model = config.odom_model_type
+    if drive == "holonomic" and model.startswith("diff"):
+        return (f"odometry model {model!r} is for a differential drive, but the robot is "
+                "holonomic (it moves sideways); use an omni model (e.g. --config amcl_paper)")
+    if drive == "differential" and model.startswith("omni"):
+        return (f"odometry model {model!r} is for a holonomic robot, but the robot has a "
+                "differential drive; the diff models fit it (e.g. --config nav2_amcl_defaults)")
+    return None

@@ -311,14 +311,11 @@ def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
 
 
 def default_gmcl():
-    """GMCL for the hand-off: ``configs/gmcl_recovery.yaml`` of the repository when present
-    (the best-converging GMCL settings), else GMCL's defaults."""
-    from pathlib import Path
-
+    """GMCL for the hand-off: the built-in ``gmcl_recovery`` config (the paper's GMCL plus
+    recovery, the best-converging GMCL settings)."""
     from ..filters import gmcl
 
-    path = Path(__file__).resolve().parents[3] / "configs" / "gmcl_recovery.yaml"
-    return gmcl(path if path.is_file() else None)
+    return gmcl("gmcl_recovery")
 
 
 def run_gmcl_gbl(key: jax.Array, pgbm: Any, grid: Any, sequence: Any, *, num_seeds: int = 30,

@@ -66,6 +66,7 @@ import numpy as np
 
 from .. import se2
 from ..align.field import Field, sample
+from ..configfiles import read_config
 from ..errors import ParameterError
 from .lm import levenberg_marquardt
 
@@ -867,10 +868,10 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
 
 def load_config(config: Any, **overrides: Any) -> GBLConfig:
     """A :class:`GBLConfig` from a config, a dict or a YAML file of its field names
-    (``configs/gbl.yaml``), then ``overrides``.  Unknown names and wrong types are one-line
+    (``configs/gbl.yaml``) or a built-in config's name (``"gbl_clutter"``), then
+    ``overrides``.  Unknown names and wrong types are one-line
     :class:`ParameterError`\\ s naming the file and the field."""
     import dataclasses
-    from pathlib import Path
 
     where = "config"
     if config is None:
@@ -880,16 +881,9 @@ def load_config(config: Any, **overrides: Any) -> GBLConfig:
     elif isinstance(config, dict):
         values = dict(config)
     else:
-        import yaml
-
-        path = Path(config)
+        path, values = read_config(config, "GBL config")
         where = str(path)
-        if not path.is_file():
-            raise ParameterError(f"{path}: no such GBL config file")
-        try:
-            values = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise ParameterError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        values = {} if values is None else values
         if not isinstance(values, dict):
             raise ParameterError(f"{path}: expected a mapping of GBLConfig fields")
         values = values.get("gbl", values) if isinstance(values.get("gbl"), dict) else values

@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from .. import se2
+from ..configfiles import read_config
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid
 from ..sensors.lidar import HOKUYO_UST10LX, LidarSpec
@@ -139,15 +140,9 @@ class PgbmConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> PgbmConfig:
-        import yaml
-
-        path = Path(path)
-        try:
-            d = yaml.safe_load(path.read_text())
-        except FileNotFoundError:
-            raise ParameterError(f"{path}: config file not found") from None
-        except (OSError, yaml.YAMLError, UnicodeDecodeError) as e:
-            raise ParameterError(f"{path}: cannot read YAML config ({type(e).__name__})") from None
+        """Read a YAML file of these fields, or a built-in config by name
+        (``"reference_laser"``, :mod:`ogm2pgbm_jax.configfiles`)."""
+        path, d = read_config(path, "PGBM config")
         return cls.from_dict(d or {}, str(path))
 
 

@@ -40,6 +40,7 @@ setup).
 from __future__ import annotations
 
 import functools
+import weakref
 from typing import Any, NamedTuple, Sequence
 
 import jax
@@ -333,9 +334,29 @@ _SUB_ROUNDS = ((4, 2),)
 _BLOCK = 16384
 
 
+# The clearance fields of the grids cast_rays was called with, by id(grid) and unknown mode:
+# computed once per grid (a grid's data is read-only), dropped when the grid is.
+_FIELDS: dict[int, dict[str, RayCastMap]] = {}
+
+
+def _ray_cast_map_of(grid: OccupancyGrid | RayCastMap, unknown: str) -> RayCastMap:
+    if isinstance(grid, RayCastMap):
+        return grid
+    if not isinstance(grid, OccupancyGrid):
+        raise ParameterError(f"grid must be an OccupancyGrid or a RayCastMap, got "
+                             f"{type(grid).__name__}")
+    per_mode = _FIELDS.get(id(grid))
+    if per_mode is None:
+        per_mode = _FIELDS[id(grid)] = {}
+        weakref.finalize(grid, _FIELDS.pop, id(grid), None)
+    if unknown not in per_mode:
+        per_mode[unknown] = ray_cast_map(grid, unknown)
+    return per_mode[unknown]
+
+
 def _inputs(grid, poses, angles, max_range, unknown):
     """The checked inputs of :func:`cast_rays`: (RayCastMap, float32 poses, float32 angles)."""
-    rcm = grid if isinstance(grid, RayCastMap) else ray_cast_map(grid, unknown)
+    rcm = _ray_cast_map_of(grid, unknown)
     poses = jnp.asarray(poses, dtype=jnp.float32)
     angles = jnp.asarray(angles, dtype=jnp.float32)
     if poses.ndim < 1 or poses.shape[-1] != 3:
@@ -358,14 +379,16 @@ def cast_rays(
     sub_rounds: tuple[tuple[int, int], ...] = _SUB_ROUNDS,
     shrink: int = 4,
 ) -> jax.Array:
-    """Ranges of the beams ``angles`` cast from every pose.
+    """Ranges of the beams ``angles`` cast from every pose (jitted: call it as it is).
 
     Args:
-        grid: an :class:`OccupancyGrid` (its clearance field is computed on the host) or a
-            :class:`RayCastMap` from :func:`ray_cast_map` (then the call is jit-able).
+        grid: an :class:`OccupancyGrid` (its clearance field is computed on the host on the
+            first call and kept for the grid's lifetime, per ``unknown`` mode) or a
+            :class:`RayCastMap` from :func:`ray_cast_map`.
         poses: (..., 3) sensor poses ``(x, y, yaw)`` in the map frame, metres / radians.
         angles: (B,) beam angles in the sensor frame, radians.
-        max_range: metres; returned where no stopping cell lies within it.
+        max_range: metres; returned where no stopping cell lies within it (traced: a new
+            value does not recompile).
         unknown: ``"pass"`` or ``"stop"`` (only used when ``grid`` is an OccupancyGrid).
         rounds, sub_rounds, shrink: the step schedule (tuning only: results do not depend
             on it).
@@ -376,8 +399,19 @@ def cast_rays(
         pose.  A pose outside the map sees whatever its rays meet once they enter it.
         (Yaws and beam angles are meant in radians of modest size: beyond |1e5| their
         float32 cosines lose accuracy.)
+
+    The kernel is compiled once per input shape and schedule; inside a ``jax.jit`` it is
+    inlined.
     """
     rcm, poses, angles = _inputs(grid, poses, angles, max_range, unknown)
+    return _cast_rays_jit(rcm, poses, angles, jnp.asarray(max_range, jnp.float32),
+                          rounds=rounds, sub_rounds=sub_rounds, shrink=shrink)
+
+
+@functools.partial(jax.jit, static_argnames=("rounds", "sub_rounds", "shrink"))
+def _cast_rays_jit(rcm: RayCastMap, poses: jax.Array, angles: jax.Array, max_range: jax.Array,
+                   *, rounds, sub_rounds, shrink) -> jax.Array:
+    """The kernel of :func:`cast_rays` (checked float32 inputs)."""
     batch = poses.shape[:-1]
     flat_poses = poses.reshape(-1, 3)
     num_beams = angles.shape[0]

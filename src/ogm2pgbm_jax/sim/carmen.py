@@ -208,7 +208,8 @@ def load_carmen(path: str | os.PathLike, max_range: float | None = None,
         lidar=lidar, scan_stamps=ts - t0, ranges=out, odom_stamps=odom_t - t0, odom_poses=odom_p,
         gt_stamps=ts - t0, gt_poses=gt, T_base_laser=np.asarray(tbl), start_time=t0,
         name=name or stem,
-        metadata={"source": {"format": "carmen", "file": str(path), "messages": sorted(kinds),
+        metadata={"drive": "differential",  # the robots of the CARMEN logs
+                  "source": {"format": "carmen", "file": str(path), "messages": sorted(kinds),
                              "odometry": odom_src, "duplicate_scan_stamps_dropped": dropped,
                              "groundtruth": "scan poses (corrected reference poses)"}},
     )

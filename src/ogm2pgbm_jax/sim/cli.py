@@ -1,10 +1,9 @@
-"""``ogm2pgbm-jax simulate`` and ``ogm2pgbm-jax sequence``: thin layers over :mod:`.simulate`
+"""``ogm2pgbm-jax simulate`` and ``ogm2pgbm-jax sequence``: thin layers over :mod:`.pipeline`
 and the sequence readers / writers."""
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -51,7 +50,7 @@ def _load_bim(path: Path | None):
 
 
 def _config(args: argparse.Namespace):
-    from .simulate import SimConfig
+    from .pipeline import SimConfig
 
     base = SimConfig.from_yaml(args.config).to_dict() if args.config else {}
     for key, value in (("world", args.world), ("num_agents", args.agents),
@@ -63,13 +62,9 @@ def _config(args: argparse.Namespace):
 
 
 def _check_output(path: Path) -> None:
-    if path.exists() and not path.is_dir():
-        raise ParameterError(f"output {path} exists and is not a directory")
-    probe = path
-    while not probe.exists():
-        probe = probe.parent
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ParameterError(f"cannot write output {path}: {probe} is not writable")
+    from .._fileio import check_output_dir
+
+    check_output_dir(path, "output sequence folder")
 
 
 def _summary_line(s: dict[str, Any]) -> str:
@@ -81,7 +76,7 @@ def _summary_line(s: dict[str, Any]) -> str:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .bagio import write_sequence_bag
-    from .simulate import run_suite, save_simulation, simulate, summarize
+    from .pipeline import run_suite, save_simulation, simulate, summarize
 
     t_start = time.perf_counter()
     cfg = _config(args)   # validates world, duration, seed ... before any work
@@ -145,6 +140,7 @@ def _cmd_sequence_info(args: argparse.Namespace) -> int:
     print(f"lidar       {lid.num_beams} beams from {math.degrees(lid.angle_min):.2f} deg in steps "
           f"of {math.degrees(lid.angle_increment):.4f} deg, {lid.range_min:g}..{lid.range_max:g} m")
     print(f"start time  {seq.start_time:.0f} (Unix s)")
+    print(f"drive       {seq.drive or 'unknown'}")
     for key in ("world", "overlap", "seed", "source"):
         if key in seq.metadata:
             print(f"{key:<11} {seq.metadata[key]}")

@@ -21,7 +21,7 @@ Directory layout written by :func:`save_sequence` (every file written atomically
   bytes);
 * ``imu.txt``: ``t yaw_rate`` per line (rad/s), when the sequence has IMU data.
 
-The simulator adds its world maps and agent tracks beside these (see :mod:`.simulate`).
+The simulator adds its world maps and agent tracks beside these (see :mod:`.pipeline`).
 """
 
 from __future__ import annotations
@@ -50,6 +50,10 @@ IMU_FILE = "imu.txt"
 
 # A fixed member date for the npz archives written here (zip cannot store dates before 1980).
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+#: Robot drives a sequence may record (:attr:`Sequence.drive`).
+DRIVES = ("holonomic", "differential")
 
 
 def _float_array(value: Any, name: str, shape_tail: tuple[int, ...],
@@ -213,6 +217,19 @@ class Sequence:
     @property
     def has_groundtruth(self) -> bool:
         return len(self.gt_stamps) > 0
+
+    @property
+    def drive(self) -> str | None:
+        """The robot's drive, ``"holonomic"`` or ``"differential"``, from ``metadata["drive"]``
+        (the simulator's robot is holonomic, CARMEN's robots differential); None = unknown.
+        ``localize`` picks its default filter settings by it."""
+        drive = self.metadata.get("drive")
+        if drive in DRIVES:
+            return drive
+        robot = self.metadata.get("robot")
+        if isinstance(robot, dict) and "max_lateral_accel" in robot:
+            return "holonomic"  # written by the simulator before it recorded the drive
+        return None
 
     # --- poses at given stamps -----------------------------------------------------------
     def odometry_at(self, stamps: Any) -> np.ndarray:

@@ -1,5 +1,6 @@
 # OGM -> PGBM with the reference implementation's laser: 360 beams at 1 deg, 10 m.
 # Any field of ogm2pgbm_jax.pgbm.PgbmConfig may be set here; the rest keep their defaults.
+# Use: ogm2pgbm MAP.yaml --config reference_laser
 lidar:
   num_beams: 360
   fov_deg: 360

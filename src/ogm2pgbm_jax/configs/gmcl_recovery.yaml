@@ -1,6 +1,8 @@
-# GMCL with the paper's settings (configs/gmcl_paper.yaml) plus recovery with nav2's
-# recommended averages (alpha_slow 0.001, alpha_fast 0.1); the self-adaptive filter draws
-# the recovery particles from the Similar Energy Region.  GMCL's ROS 1 names.
+# GMCL with the paper's settings plus recovery; the GMCL of the GMCL+GBL hand-off.
+# Recovery with nav2's recommended averages (alpha_slow 0.001, alpha_fast 0.1); the
+# self-adaptive filter draws the recovery particles from the Similar Energy Region.  GMCL's
+# ROS 1 names.  `localize --global` picks it for a holonomic robot.
+# Use: localize --method gmcl --global --config gmcl_recovery
 use_optimal_filter: true
 use_intelligent_filter: true
 use_self_adaptive: true

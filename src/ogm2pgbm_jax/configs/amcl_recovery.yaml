@@ -1,7 +1,8 @@
-# AMCL as in the paper's experiments (REFERENCE section 2; the reference implementation's
-# ROS 1 amcl.yaml): legacy omni odometry model, likelihood field to 2.5 m, 30 beams,
-# 500..5000 particles, update every 0.2 m / 0.5 rad, resample every update, no recovery.
-# ROS 1 parameter names, read unchanged.
+# AMCL with the paper's settings plus recovery, for global localization and kidnapping.
+# Recovery by random injection with nav2's recommended averages (alpha_slow 0.001,
+# alpha_fast 0.1).  ROS 1 parameter names, read unchanged.  `localize --global` picks it for
+# a holonomic robot.
+# Use: localize --method amcl --global --config amcl_recovery
 odom_model_type: omni
 odom_alpha1: 0.2
 odom_alpha2: 0.2
@@ -24,8 +25,8 @@ kld_z: 0.99
 update_min_d: 0.2
 update_min_a: 0.5
 resample_interval: 1
-recovery_alpha_slow: 0.0
-recovery_alpha_fast: 0.0
+recovery_alpha_slow: 0.001
+recovery_alpha_fast: 0.1
 # accepted and ignored
 use_map_topic: false
 transform_tolerance: 0.1

@@ -1,6 +1,7 @@
-# ogm2pgbm-jax simulate --config configs/sim.yaml
-# The defaults of ogm2pgbm_jax.sim.SimConfig (metres, seconds, radians). Any subset of these
-# keys may be given; command-line options (--world, --agents, --seed, --duration) override.
+# Simulator defaults (ogm2pgbm_jax.sim.SimConfig), spelled out.
+# Metres, seconds, radians.  Any subset of these keys may be given; command-line options
+# (--world, --agents, --seed, --duration) override.
+# Use: simulate --config sim
 
 world: empty            # empty | reality | disaster
 num_agents: 0           # walking humans (the suite: 5, or 6 in disaster)

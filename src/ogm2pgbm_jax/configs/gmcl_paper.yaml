@@ -1,7 +1,9 @@
-# GMCL as in the paper's experiments (REFERENCE section 2; the reference implementation's
-# gmcl_omni.launch): AMCL's settings with 500..2000 particles and all three GMCL filters
-# on (10 auxiliary particles, crossover 0.5, mutation 0.1, energy map 0.2 m, energy
-# threshold 0.05).  GMCL's ROS 1 parameter names, read unchanged.
+# GMCL with the paper's settings (all three GMCL filters on, no recovery).
+# AMCL's settings with 500..2000 particles, 10 auxiliary particles, crossover 0.5, mutation
+# 0.1, energy map 0.2 m, energy threshold 0.05 (REFERENCE section 2, the reference
+# implementation's gmcl_omni.launch).  GMCL's ROS 1 parameter names, read unchanged.  The
+# paper comparison reads this file; `localize` picks it for a holonomic robot's tracking.
+# Use: localize --method gmcl --config gmcl_paper  |  og.gmcl("gmcl_paper")
 use_optimal_filter: true
 use_intelligent_filter: true
 use_self_adaptive: true

@@ -33,6 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import __version__, se2
+from ..configfiles import read_config
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid
 from ..maps.io import save_map
@@ -186,17 +187,9 @@ class SimConfig:
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike) -> SimConfig:
-        import yaml
-
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except FileNotFoundError:
-            raise ParameterError(f"{path}: config file not found") from None
-        except (OSError, yaml.YAMLError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ParameterError(f"{path}: not valid YAML ({first})") from None
-        return cls.from_dict(data, where=str(path))
+        """Read a YAML file of these fields, or a built-in config by name (``"sim"``)."""
+        path, data = read_config(path, "simulation config")
+        return cls.from_dict(data or {}, where=str(path))
 
 
 @dataclass(frozen=True, eq=False)
@@ -296,6 +289,7 @@ def simulate(bim: OccupancyGrid, config: SimConfig | None = None, *, map_name: s
         "overlap": overlap,
         "overlap_tolerance_m": OVERLAP_TOLERANCE,
         "valid_beams": int(valid.sum()),
+        "drive": "holonomic",
         "robot": {**cfg.robot.to_dict(), "goals_reached": motion.goals,
                   "rooms_visited": motion.visited, "path_length_m": motion.path_length,
                   "wait_time_s": motion.wait_time, "emergency_stops": motion.emergency_stops},

@@ -1,5 +1,6 @@
-# Graph-based localizer (ogm2pgbm_jax.gbl.GBLConfig): the defaults, spelled out.
-# Metres, radians unless a name says otherwise.  Use: --gbl-config configs/gbl.yaml
+# Graph-based localizer defaults (ogm2pgbm_jax.gbl.GBLConfig), spelled out.
+# Metres, radians unless a name says otherwise.
+# Use: localize --method gbl --gbl-config gbl  |  og.gbl.load_config("gbl")
 window: 10              # nodes in the sliding window
 points: 360             # scan points per node (evenly subsampled beams)
 node_distance: 0.20     # motion filter for new nodes (the window spans ~2 m of path)

@@ -1,6 +1,7 @@
-# nav2_amcl's parameters with nav2's default values, in a nav2 parameter file
-# (ogm2pgbm-jax localize --config configs/nav2_amcl_defaults.yaml reads it unchanged;
-# frame ids, topics and publishing settings are accepted and ignored).
+# nav2_amcl's default parameters in a nav2 parameter file (differential drive).
+# Frame ids, topics and publishing settings are accepted and ignored.  The same values are
+# the filters' built-in defaults.
+# Use: localize --method amcl --config nav2_amcl_defaults
 amcl:
   ros__parameters:
     use_sim_time: true

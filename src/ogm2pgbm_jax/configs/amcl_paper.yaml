@@ -1,6 +1,9 @@
-# AMCL with the paper's settings (configs/amcl_paper.yaml) plus recovery by random
-# injection with nav2's recommended averages (alpha_slow 0.001, alpha_fast 0.1): used for
-# global localization and the kidnapped robot.  ROS 1 parameter names, read unchanged.
+# AMCL with the paper's settings (legacy omni odometry model, no recovery).
+# Likelihood field to 2.5 m, 30 beams, 500..5000 particles, update every 0.2 m / 0.5 rad,
+# resample every update (REFERENCE section 2; the reference implementation's ROS 1
+# amcl.yaml).  ROS 1 parameter names, read unchanged.  The paper comparison (`reproduce`)
+# reads this file; `localize` picks it for a holonomic robot's pose tracking.
+# Use: localize --method amcl --config amcl_paper  |  og.amcl("amcl_paper")
 odom_model_type: omni
 odom_alpha1: 0.2
 odom_alpha2: 0.2
@@ -23,8 +26,8 @@ kld_z: 0.99
 update_min_d: 0.2
 update_min_a: 0.5
 resample_interval: 1
-recovery_alpha_slow: 0.001
-recovery_alpha_fast: 0.1
+recovery_alpha_slow: 0.0
+recovery_alpha_fast: 0.0
 # accepted and ignored
 use_map_topic: false
 transform_tolerance: 0.1

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -56,10 +57,27 @@ def run_notebook(path: Path, figures: Path | None = None) -> dict:
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs_top_to_bottom(path):
+def test_notebook_runs_top_to_bottom(path, tmp_path, monkeypatch):
     out = os.environ.get("OGM2PGBM_NOTEBOOK_FIGURES")
+    # Run in an empty folder with its own temp dir: whatever it leaves behind is seen.
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.chdir(tmp_path)
     ns = run_notebook(path, Path(out) if out else None)
     assert ns["__figures__"] >= 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tmp"], "files left in the cwd"
+    assert not list(scratch.iterdir()), "temporary files left behind"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_cells_have_unique_ids(path):
+    # nbformat 4.5 requires a cell id (Jupyter warns MissingIDFieldWarning without one).
+    nb = json.loads(path.read_text())
+    assert (nb["nbformat"], nb["nbformat_minor"]) >= (4, 5)
+    ids = [c.get("id") for c in nb["cells"]]
+    assert all(isinstance(i, str) and 1 <= len(i) <= 64 for i in ids)
+    assert len(set(ids)) == len(ids)
 
 
 def test_there_are_notebooks():

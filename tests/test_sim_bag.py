@@ -89,6 +89,7 @@ def test_carmen_logs_load(name, scans):
     path = CARMEN / f"{name}-corrected.log.gz"
     seq = load_sequence(path)
     assert seq.num_scans == scans and seq.num_beams == 180
+    assert seq.drive == "differential"  # the logs' robots; localize picks nav2's settings
     np.testing.assert_allclose(np.degrees(seq.lidar.angles[[0, 1, -1]]), [-90.0, -89.0, 89.0],
                                atol=1e-9)
     # Reference poses: the first FLASER line's pose fields, in ground truth.

@@ -101,6 +101,7 @@ def scans_with_humans(res, count=12):
 
 
 def test_counts_and_stamps(exact):
+    assert exact.sequence.drive == "holonomic"  # the simulated robot; localize reads it
     seq = exact.sequence
     assert seq.num_scans == 800 and seq.num_beams == 1081
     assert len(seq.odom_stamps) == 1000 and len(seq.gt_stamps) == 4000

@@ -492,8 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write a ROS bag: F.bag = ROS 1, F.mcap or a folder = ROS 2 (MCAP)")
     p.add_argument("--preview", type=Path, default=None, metavar="PNG",
                    help="draw submaps, nodes and constraints over the map")
-    p.add_argument("--config", type=Path, default=None, metavar="YAML",
-                   help="pipeline options (robot radius, motion filter, submap size, lidar ...)")
+    p.add_argument("--config", type=Path, default=None, metavar="NAME|YAML",
+                   help="pipeline options (robot radius, motion filter, submap size, lidar ...): "
+                        "a YAML file or a built-in name (reference_laser)")
     p.add_argument("--beams", type=int, default=None,
                    help="LiDAR beams (default 1081, Hokuyo UST-10LX; 360 = the reference)")
     p.add_argument("--fov", type=float, default=None,

@@ -48,7 +48,7 @@ class Progress:
         self.total = float(total) if total and total > 0 else 1.0
         self.label, self.unit = label, unit
         self.file = file if file is not None else sys.stderr
-        self.every = EVERY_S if every is None else float(every)
+        self.every = EVERY_S if every is None else max(float(every), 0.01)
         self.enabled = enabled is not False
         self.done = 0.0
         self._note = ""
@@ -79,8 +79,10 @@ class Progress:
         eta = f"ETA {_clock(elapsed * (1 - frac) / frac)}" if frac > 0 else "ETA unknown"
         unit = f" {self.unit}" if self.unit else ""
         fmt = (lambda v: f"{v:.0f}") if float(self.total).is_integer() else (lambda v: f"{v:.1f}")
-        text = (f"{self.label}: {fmt(self.done)}/{fmt(self.total)}{unit} ({100 * frac:.0f} %), "
-                f"elapsed {_clock(elapsed)}, {eta if frac < 1 else 'done'}")
+        count = ("" if self.unit == "%" else f"{fmt(self.done)}/{fmt(self.total)}{unit} ")
+        text = (f"{self.label}: {count}{'(' if count else ''}{100 * frac:.0f} %"
+                f"{')' if count else ''}, elapsed {_clock(elapsed)}, "
+                f"{eta if frac < 1 else 'done'}")
         return text + (f", {self._note}" if self._note else "")
 
     def _write(self) -> None:
@@ -88,7 +90,7 @@ class Progress:
         print(self.line(), file=self.file, flush=True)
 
     def _beat(self) -> None:
-        while not self._stop.wait(min(self.every, 1.0) if self.every > 1.0 else self.every):
+        while not self._stop.wait(min(self.every, 1.0)):
             with self._lock:
                 if time.monotonic() - self._last >= self.every:
                     self._write()

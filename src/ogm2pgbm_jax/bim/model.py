@@ -109,13 +109,17 @@ def _check_complete(path: Path, data: bytes, model) -> None:
     if read >= len(found):
         return
     have = {e.id() for e in model}
+    last = None  # the last entity, in file order, that it read
     for match in _INSTANCE.finditer(data):
         if int(match.group(1)) not in have:
-            line = data.count(b"\n", 0, match.start()) + 1
-            raise IfcModelError(
-                f"{path}: IfcOpenShell read {read} of the file's {len(found)} entities and "
-                f"stopped near line {line} (#{match.group(1).decode()}): a syntax error there, "
-                "or the file is damaged")
+            break
+        last = match
+    where = last if last is not None else match
+    line = data.count(b"\n", 0, where.start()) + 1
+    raise IfcModelError(
+        f"{path}: IfcOpenShell read {read} of the file's {len(found)} entities and stopped "
+        f"at line {line} (#{where.group(1).decode()}) or just after it: a syntax error there, "
+        "or the file is damaged")
 
 
 def unit_scale(model) -> float:

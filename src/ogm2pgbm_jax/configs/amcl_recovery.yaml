@@ -1,7 +1,6 @@
 # AMCL with the paper's settings plus recovery, for global localization and kidnapping.
 # Recovery by random injection with nav2's recommended averages (alpha_slow 0.001,
-# alpha_fast 0.1).  ROS 1 parameter names, read unchanged.  `localize --global` picks it for
-# a holonomic robot.
+# alpha_fast 0.1).  ROS 1 parameter names, read unchanged.
 # Use: localize --method amcl --global --config amcl_recovery
 odom_model_type: omni
 odom_alpha1: 0.2

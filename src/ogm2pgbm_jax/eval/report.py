@@ -159,13 +159,20 @@ def _md(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _revision(prov: dict[str, Any]) -> str:
+    """``git 0123456789`` or, for an install without a recorded revision, the source digest."""
+    if prov.get("git_revision"):
+        return f"git {prov['git_revision'][:10]}"
+    return f"sources {prov.get('source_sha256') or 'unknown'}"
+
+
 def markdown(results: dict[str, Any]) -> str:
     seqs, tables = table_rows(results)
     cfg = results["config"]
     prov = results["provenance"]
     out = (f"Building: {results['building']['name']}. Seeds: {cfg['seeds']} per particle filter "
            f"(GBL: {cfg['gbl_starts']} perturbed starts), sequences of {cfg['duration']:g} s. "
-           f"ogm2pgbm_jax {prov['version']} (git {str(prov['git_revision'])[:10]}), "
+           f"ogm2pgbm_jax {prov['version']} ({_revision(prov)}), "
            f"JAX {prov['jax']} on {prov['num_devices']} x {prov['device_kind']}.\n")
     for title, rows in tables:
         out += f"\n**{title}**\n\n" + _md(["method"] + seqs, rows)
@@ -282,6 +289,11 @@ def boxplot(cells: list[dict[str, Any]], seqs: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+#: White box behind the "k/n" failure labels, so they read over bars and grid lines.
+_LABEL_BOX = {"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none",
+              "alpha": 0.85}
+
+
 def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) -> None:
     """Median convergence time over all seeds (bars; whiskers: quartiles, a failed seed counted
     at the slowest converged one), failures."""
@@ -313,10 +325,11 @@ def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) 
                 ax.errorbar(x, med, yerr=[[med - lo], [hi - med]], color="k", capsize=2, lw=0.8)
                 top = max(top, hi)
                 if f:
-                    ax.text(x, hi, f"{f}/{n}\nfailed", ha="center", va="bottom", fontsize=6)
+                    ax.text(x, hi, f"{f}/{n}", ha="center", va="bottom", fontsize=8.5,
+                            fontweight="bold", color=COLORS[m], bbox=_LABEL_BOX)
             else:
-                ax.text(x, 0, f"{f}/{n}\nfailed", ha="center", va="bottom", fontsize=6,
-                        color=COLORS[m])
+                ax.text(x, 0, f"{f}/{n}", ha="center", va="bottom", fontsize=8.5,
+                        fontweight="bold", color=COLORS[m], bbox=_LABEL_BOX)
     handles, labels = ax.get_legend_handles_labels()
     seen = {}
     for h, lab in zip(handles, labels):
@@ -324,7 +337,9 @@ def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) 
     for m, _ in rows:
         if LABELS[m] not in seen:
             seen[LABELS[m]] = plt.Rectangle((0, 0), 1, 1, color=COLORS[m], alpha=0.8)
-    ax.legend(seen.values(), seen.keys(), loc="upper left", fontsize=8)
+    seen["k/n above a bar: k of the n runs failed"] = plt.Line2D([], [], ls="")
+    ax.legend(seen.values(), seen.keys(), loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              fontsize=8, frameon=False)
     ax.set_xticks(range(len(seqs)))
     ax.set_xticklabels(seqs)
     ax.set_xlabel("sequence (world - humans)")
@@ -339,8 +354,9 @@ def convergence_chart(cells: list[dict[str, Any]], seqs: list[str], path: Path) 
 
 
 def trajectories(cells: list[dict[str, Any]], seqs: dict[str, Any], grid: Any,
-                 path: Path) -> None:
-    """Ground truth and seed 0 of every pose-tracking method over the map, per sequence."""
+                 path: Path) -> list[str]:
+    """Ground truth (on top) and seed 0 of every method over the map, per sequence, with one
+    legend for all panels; returns the legend's labels."""
     from ..filters.runner import sequence_arrays
     from ..maps.grid import grid_to_world
 
@@ -363,7 +379,8 @@ def trajectories(cells: list[dict[str, Any]], seqs: dict[str, Any], grid: Any,
     for ax, s in zip(axes.flat, names):
         ax.imshow(img, cmap="gray", origin="lower", vmin=0, vmax=1, extent=extent)
         gt = sequence_arrays(seqs[s]).ground_truth
-        ax.plot(gt[:, 0], gt[:, 1], "k-", lw=1.6, label="ground truth")
+        # The ground truth on top of the estimates (a thin dashed line shows what it covers).
+        ax.plot(gt[:, 0], gt[:, 1], "--", color="k", lw=1.0, zorder=10, label="ground truth")
         for m, mode in TRAJECTORIES:
             c = idx.get((m, mode, s))
             if c is None:
@@ -376,19 +393,25 @@ def trajectories(cells: list[dict[str, Any]], seqs: dict[str, Any], grid: Any,
                     continue
                 p = p[k:]
                 label = f"{_row_label(m, mode)} (seed 0, once converged)"
-            ax.plot(p[:, 0], p[:, 1], "-", color=COLORS[m], lw=0.9, alpha=0.85, label=label)
+            ax.plot(p[:, 0], p[:, 1], "-", color=COLORS[m], lw=1.8, alpha=0.8, zorder=5,
+                    label=label)
         ax.set_xlim(extent[0], extent[1])
         ax.set_ylim(extent[2], extent[3])
         ax.set_title(f"sequence {s}")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_aspect("equal")
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 5),
-               fontsize=8)
+    # One legend for all panels: every method that appears in any of them.
+    legend: dict[str, Any] = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(lab, h)
+    fig.legend(list(legend.values()), list(legend), loc="outside lower center",
+               ncol=min(len(legend), 4), fontsize=9)
     fig.suptitle("Trajectories in the BIM map (seed 0 of each method)")
     _save(fig, path)
     plt.close(fig)
+    return list(legend)
 
 
 def write_all(out: Path, results: dict[str, Any], cells: list[dict[str, Any]], grid: Any,

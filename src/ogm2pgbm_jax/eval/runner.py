@@ -38,6 +38,7 @@ import numpy as np
 
 from .. import __version__
 from .._fileio import check_output_dir as check_dir
+from .._provenance import git_revision, revision
 from ..configfiles import read_config
 from ..errors import ParameterError
 from ..filters.config import IGNORED_NAMES, VALID_NAMES
@@ -141,48 +142,16 @@ def _hash(obj: Any) -> str:
 # --------------------------------------------------------------------------------------
 # provenance
 # --------------------------------------------------------------------------------------
-def git_revision(start: str | os.PathLike | None = None) -> str | None:
-    """The checkout's commit, read from ``.git`` (no git process), or None outside one."""
-    here = Path(start or __file__).resolve()
-    for d in [here, *here.parents]:
-        g = d / ".git"
-        if g.is_file():  # a worktree / submodule: "gitdir: PATH"
-            try:
-                g = (d / g.read_text().split(":", 1)[1].strip()).resolve()
-            except (OSError, IndexError):
-                return None
-        if not g.is_dir():
-            continue
-        try:
-            head = (g / "HEAD").read_text().strip()
-            if not head.startswith("ref:"):
-                return head
-            ref = head.split(None, 1)[1]
-            for base in (g, g / "commondir" if (g / "commondir").is_file() else None):
-                if base is None:
-                    continue
-                if base.name == "commondir":
-                    base = (g / base.read_text().strip()).resolve()
-                if (base / ref).is_file():
-                    return (base / ref).read_text().strip()
-                packed = base / "packed-refs"
-                if packed.is_file():
-                    for line in packed.read_text().splitlines():
-                        if line.endswith(" " + ref):
-                            return line.split()[0]
-        except OSError:
-            return None
-        return None
-    return None
-
-
 def provenance() -> dict[str, Any]:
-    """Package version, git revision, JAX version, devices, processes, Python, host."""
+    """Package version, git revision (of the checkout, or recorded when the package was
+    built), a digest of the package's sources, JAX version, devices, processes, Python,
+    host."""
     import jax
 
     devs = jax.devices()
+    rev = revision()
     return {
-        "package": "ogm2pgbm_jax", "version": __version__, "git_revision": git_revision(),
+        "package": "ogm2pgbm_jax", "version": __version__, **rev,
         "jax": jax.__version__, "device": str(devs[0]), "platform": devs[0].platform,
         "device_kind": getattr(devs[0], "device_kind", devs[0].platform),
         "num_devices": len(devs), "num_processes": jax.process_count(),

@@ -5,7 +5,7 @@
     import jax, ogm2pgbm_jax as og
     from ogm2pgbm_jax import filters
 
-    f = filters.amcl("configs/amcl_paper.yaml")        # or filters.gmcl(...), nav2 / ROS names
+    f = filters.amcl("amcl_paper")     # a built-in config, or a nav2 / ROS 1 file; gmcl(...) too
     res = filters.run_filter(jax.random.key(0), f, grid, sequence, num_seeds=30)
     res.poses            # (30, T, 3) estimated T_map_base at every scan
     res.metrics()        # APE RMSE and convergence per seed (metrics.json layout)

@@ -487,11 +487,12 @@ def canonical_parameters(d: dict[str, Any], where: str = "filter config") -> dic
 # --------------------------------------------------------------------------------------
 #: The built-in config (``ogm2pgbm_jax/configs``) ``localize`` runs when none is given, by the
 #: sequence's drive, method and mode; None = the filter's defaults (nav2's, differential
-#: drive).  Holonomic: the paper's settings, which track best on the simulator's robot
-#: (README, "Default settings"), with recovery for global localization.
+#: drive).  Holonomic: the paper's settings, which track best on the simulator's robot; for
+#: global localization nav2's defaults with the omni model (AMCL) and the paper's GMCL with
+#: recovery, which converge most often (README, "Default settings").
 DEFAULT_CONFIGS: dict[tuple[str | None, str, bool], str | None] = {
     ("holonomic", "amcl", False): "amcl_paper",
-    ("holonomic", "amcl", True): "amcl_recovery",
+    ("holonomic", "amcl", True): "amcl_omni",
     ("holonomic", "gmcl", False): "gmcl_paper",
     ("holonomic", "gmcl", True): "gmcl_recovery",
 }

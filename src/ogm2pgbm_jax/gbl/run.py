@@ -267,7 +267,7 @@ def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
             is moved by exactly ``perturbation[0]`` metres in a uniformly random direction and
             turned by ``+-perturbation[1]`` radians (random sign), drawn from ``key``.
         perturbation: (metres, radians).
-        config: :class:`~.tracker.GBLConfig`, a dict or a YAML file (``configs/gbl.yaml``).
+        config: :class:`~.tracker.GBLConfig`, a dict, a YAML file or a built-in name (``"gbl"``).
         grid: the occupancy grid the sequence's map frame is: checked against the PGBM's map
             frame (:func:`check_map_frame`), and the target of ``mode="distance"``.
         initial_pose: (3,) the unperturbed start (default: the ground truth at the first scan).

@@ -68,6 +68,25 @@ def render_preview(grid: OccupancyGrid, pgbm: PoseGraphMap, path: str | os.PathL
     ax.plot(nodes[:, 0], nodes[:, 1], ".", color="tab:blue", ms=1.5)
     ax.plot(sub_xy[:, 0], sub_xy[:, 1], "^", color="tab:red", ms=5, mec="k", mew=0.4)
     counts = pgbm.constraint_counts()
+    # The legend (the constraints' lines are faint in the figure: opaque in the legend).
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Patch(facecolor="0.8", edgecolor="0.5", label="OGM: free white, occupied black, unknown grey"),
+        Patch(facecolor=cmap(0), label="submap occupied cells (one colour per submap)"),
+        Line2D([], [], color="tab:blue", lw=1.0, label="coverage path"),
+        Line2D([], [], ls="", marker=".", color="tab:blue", ms=6,
+               label=f"nodes ({pgbm.num_nodes})"),
+        Line2D([], [], ls="", marker="^", color="tab:red", mec="k", mew=0.4, ms=7,
+               label=f"submap origins ({len(pgbm.submaps)})"),
+        Line2D([], [], color="tab:green", lw=1.2,
+               label=f"INTRA_SUBMAP constraints ({counts['INTRA_SUBMAP']})"),
+        Line2D([], [], color="tab:orange", lw=1.2,
+               label=f"INTER_SUBMAP constraints ({counts['INTER_SUBMAP']})"),
+    ]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=3,
+              fontsize=7, frameon=False)
     ax.set_title(title or (f"{pgbm.num_nodes} nodes, {len(pgbm.submaps)} submaps, "
                            f"{counts['INTRA_SUBMAP']} intra + {counts['INTER_SUBMAP']} inter "
                            f"constraints") + drawn_note, fontsize=9)

@@ -15,28 +15,26 @@ _WORLDS_HELP = "empty (the BIM map), reality (furnished office), disaster (large
 
 
 def _progress_bars(enabled: bool):
-    """A ``progress(label, stage, fraction)`` callback drawing one tqdm bar per stage."""
+    """A ``progress(label, stage, fraction)`` callback reporting one stage at a time: a bar on
+    a terminal, else a line at least every 30 s (:class:`~ogm2pgbm_jax.progress.Progress`)."""
     if not enabled:
         return None, lambda: None
-    from tqdm import tqdm
+    from ..progress import Progress
 
-    bars: dict[tuple[str, str], Any] = {}
+    current: dict[tuple[str, str], Progress] = {}
 
     def progress(label: str, stage: str, fraction: float) -> None:
         key = (label, stage)
-        bar = bars.get(key)
+        bar = current.get(key)
         if bar is None:
-            for other in bars.values():
-                other.close()
-            bars.clear()
-            bar = bars[key] = tqdm(total=100, desc=f"{label} {stage}", unit="%", leave=False,
-                                   file=sys.stderr, bar_format="{desc:<16} {bar} {n_fmt}%")
-        bar.update(int(round(100 * fraction)) - bar.n)
+            close()
+            bar = current[key] = Progress(100, f"{label} {stage}", "%")
+        bar.update(100 * fraction - bar.done)
 
     def close() -> None:
-        for bar in bars.values():
+        for bar in current.values():
             bar.close()
-        bars.clear()
+        current.clear()
 
     return progress, close
 
@@ -194,7 +192,7 @@ def register(subparsers: Any) -> None:
             "world maps (world.yaml: what the LiDAR saw; world_solid.yaml). With --suite, the "
             "paper's six sequences 1-1 .. 3-2 (empty / reality / disaster x without / with "
             "humans) go into SEQDIR/<name>/. Every option can be set in a YAML file "
-            "(--config; keys = the fields of ogm2pgbm_jax.sim.SimConfig, see configs/sim.yaml)."
+            "(--config; keys = the fields of ogm2pgbm_jax.sim.SimConfig; the built-in `sim` spells them out)."
         ),
     )
     p.add_argument("map", type=Path, nargs="?", default=None, metavar="MAP.yaml",
@@ -219,9 +217,12 @@ def register(subparsers: Any) -> None:
                         "with --suite: a folder for <name>.png, default SEQDIR/<name>/preview.png)")
     p.add_argument("--bag", default=None, choices=("ros1", "mcap"),
                    help="also export SEQDIR/sequence.bag (ros1) or SEQDIR/sequence.mcap/ (ROS 2)")
-    p.add_argument("--config", type=Path, default=None, metavar="YAML",
-                   help="simulation settings (robot, lidar, noise, agents, world densities)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--config", type=Path, default=None, metavar="NAME|YAML",
+                   help="simulation settings (robot, lidar, noise, agents, world densities): "
+                        "a YAML file or a built-in name (sim)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bars / lines (default: bars on a terminal, else a line "
+                        "at least every 30 s)")
     p.set_defaults(func=_cmd_simulate)
 
     q = subparsers.add_parser(

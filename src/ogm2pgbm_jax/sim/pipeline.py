@@ -253,6 +253,8 @@ def simulate(bim: OccupancyGrid, config: SimConfig | None = None, *, map_name: s
                        avoid_xy=world.start_xy)
     t0 = _stage(timings, "agents", t0)
     cb = (lambda f: progress("motion", f)) if progress else None
+    if cb:
+        cb(0.0)  # the stage starts (its first report may come late)
     motion = simulate_motion(world, cfg.robot, plan, cfg.agents, cfg.duration, cfg.rate,
                              route=route, progress=cb)
     t0 = _stage(timings, "motion", t0)
@@ -275,6 +277,8 @@ def simulate(bim: OccupancyGrid, config: SimConfig | None = None, *, map_name: s
     ovm = overlap_map(bim, overlap_mask(bim, OVERLAP_TOLERANCE))
     key = jax.random.fold_in(jax.random.key(cfg.seed), _SCAN_STREAM)
     cb = (lambda f: progress("scans", f)) if progress else None
+    if cb:
+        cb(0.0)
     ranges, valid, inlier = simulate_scans(key, world.lidar, ovm, laser, cfg.lidar, shapes,
                                            cfg.lidar_noise, cfg.chunk, progress=cb)
     t0 = _stage(timings, "scans", t0)

@@ -132,7 +132,34 @@ def main() -> None:
                 f"{label:<12} {kind:<9} {n:>9} {jit_s:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {np_ns:>13.1f} "
                 f"{np_ns / jax_ns:>6.1f}x  {agree:.5f}"
             )
+    readme_calls(grid, rcm, cast, args, rng)
     print(f"# load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+def readme_calls(grid, rcm, cast, args, rng) -> None:
+    """``og.cast_rays`` called as the README shows it (numpy inputs, no jax.jit around it), on
+    the grid and on its RayCastMap, against ``jax.jit(og.cast_rays)`` on the same inputs:
+    from the second call on (the first compiles) they should cost the same."""
+    poses, angles = query_sets(grid, min(args.rays, 200_000), rng)["random-scan"]
+    n = poses.shape[0] * angles.shape[0]
+    calls = [
+        ("og.cast_rays(grid, ...)", lambda: og.cast_rays(grid, poses, angles, args.max_range)),
+        ("og.cast_rays(rcm, ...)", lambda: og.cast_rays(rcm, poses, angles, args.max_range)),
+        ("jax.jit(og.cast_rays)(rcm, ...)", lambda: cast(rcm, poses, angles, args.max_range)),
+    ]
+    best = {}
+    for label, call in calls:
+        jax.block_until_ready(call())  # first call: compiles (and, on a grid, builds the field)
+        wall = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(call())
+            wall.append(time.perf_counter() - t0)
+        best[label] = min(wall) / n * 1e9
+    ref = best["jax.jit(og.cast_rays)(rcm, ...)"]
+    print(f"# the README's call, {n} rays (random-scan), numpy inputs, second call on:")
+    for label, ns in best.items():
+        print(f"{label:<34} {ns:>9.1f} ns/ray  {ns / ref:>5.2f}x the jitted call")
 
 
 if __name__ == "__main__":

@@ -172,7 +172,7 @@ def test_bad_classes_normals_and_outputs(capsys, tmp_path, untouched):
                               "0", "0", "0"])
     assert "must point upwards" in line
     line = cli_error(capsys, ["ifc2ogm", str(model), "-o", str(untouched / "keep.txt")])
-    assert "is not a folder" in line
+    assert "keep.txt is an existing file" in line
 
 
 def test_merge_of_overlapping_storeys_is_refused(capsys, untouched):

@@ -60,7 +60,7 @@ def test_localize_errors_are_one_line(seq_dir, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "did you mean 'z_hit'" in err
     assert main(["localize", str(tmp_path / "nope"), "-o", str(tmp_path)]) == 1
-    assert "not a sequence directory" in capsys.readouterr().err
+    assert "nope: no such sequence, bag or log" in capsys.readouterr().err
 
 
 def test_localize_help(capsys):

@@ -289,6 +289,7 @@ def run_ogm2pgbm(
     config: Path | None = None,
     lidar_overrides: dict[str, Any] | None = None,
     overrides: dict[str, Any] | None = None,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """MAP.yaml -> .pgbm (+ .pbstream, ROS bag, preview); returns the summary."""
     import numpy as np
@@ -296,6 +297,7 @@ def run_ogm2pgbm(
     from .maps import builtin_map, load_map
     from .pgbm.builder import PgbmConfig, ogm_to_pgbm
     from .pgbm.io import save_pgbm
+    from .progress import Progress
     from .sensors.lidar import LidarSpec
 
     t0 = time.perf_counter()
@@ -322,8 +324,11 @@ def run_ogm2pgbm(
     grid = load_map(map_path) if map_path else builtin_map()
     name = str(map_path) if map_path else "built-in office map"
     _progress(f"map: {name}, {grid.width} x {grid.height} cells at {grid.resolution:g} m")
-    pgbm = ogm_to_pgbm(grid, config=cfg, where=name, progress=_progress,
-                       source={"map_file": name})
+    # A line per stage, and in a log file a timer line at least every 30 s between them.
+    with Progress(1, "ogm2pgbm", "map", bar=False, enabled=progress) as bar:
+        pgbm = ogm_to_pgbm(grid, config=cfg, where=name, source={"map_file": name},
+                           progress=lambda msg: (_progress(msg), bar.note(msg.split(":")[0])))
+        bar.update()
     files = [str(save_pgbm(pgbm, output))]
     if pbstream is not None:
         from .pgbm.pbstream import write_pbstream
@@ -382,7 +387,7 @@ def _cmd_ogm2pgbm(args: argparse.Namespace) -> int:
     out = Path(args.output) if args.output else (
         Path(args.map).with_suffix(".pgbm").name if args.map else Path("builtin.pgbm"))
     s = run_ogm2pgbm(args.map, Path(out), args.pbstream, args.bag, args.preview, args.config,
-                     lidar, overrides)
+                     lidar, overrides, progress=not args.no_progress)
     c = s["constraints"]
     print(f"nodes        {s['nodes']} in {s['trajectories']} trajectory(ies)")
     print(f"submaps      {s['submaps']}")
@@ -505,6 +510,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cover only the largest free region (default: one trajectory each)")
     p.add_argument("--keep-outside", action="store_true",
                    help="cover free space outside the building too (no leak detection)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no timer lines (default: in a log file, one at least every 30 s)")
     p.set_defaults(func=_cmd_ogm2pgbm)
 
     p = sub.add_parser(

@@ -4,7 +4,8 @@ On a terminal :class:`Progress` draws a tqdm bar.  When stderr is not a terminal
 a batch job, a pipe) it writes a plain line instead, ``label: done/total unit (pct %),
 elapsed 1m05s, ETA 3m10s[, note]``, whenever the work advances by a step and the last line is
 at least ``every`` seconds old, and from a background timer at least every ``every`` seconds
-while one step runs long (a jitted call that takes minutes), plus a last line at the end.
+while one step runs long (a jitted call that takes minutes), plus a last line at the end
+(unless the job failed before its first line).
 ``enabled=False`` (the commands' ``--no-progress``) writes nothing.
 """
 
@@ -54,6 +55,7 @@ class Progress:
         self._note = ""
         self._t0 = time.monotonic()
         self._last = self._t0
+        self._written = False
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._bar: Any = None
@@ -87,6 +89,7 @@ class Progress:
 
     def _write(self) -> None:
         self._last = time.monotonic()
+        self._written = True
         print(self.line(), file=self.file, flush=True)
 
     def _beat(self) -> None:
@@ -115,7 +118,8 @@ class Progress:
                 self._bar.set_postfix_str(text)
 
     def close(self) -> None:
-        """Stop the timer and write the last line (plain mode)."""
+        """Stop the timer and write the last line (plain mode): always when the work is done,
+        else only after earlier lines (a job that fails at once stays silent)."""
         if not self.enabled or self._stop.is_set():
             return
         self._stop.set()
@@ -124,7 +128,7 @@ class Progress:
         with self._lock:
             if self._bar is not None:
                 self._bar.close()
-            else:
+            elif self._written or self.done >= self.total:
                 self._note = ""
                 self._write()
 

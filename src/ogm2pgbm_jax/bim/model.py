@@ -82,8 +82,8 @@ def open_ifc(path: str | os.PathLike):
     if step:
         data = path.read_bytes()
         if not data.rstrip().endswith(b"END-ISO-10303-21;"):
-            raise IfcModelError(f"{path}: truncated IFC file (it does not end with "
-                                "'END-ISO-10303-21;'): was the copy or download cut short?")
+            raise IfcModelError(f"{path}: truncated, not a complete IFC file (it does not end "
+                                "with 'END-ISO-10303-21;'): was the copy or download cut short?")
     try:
         model = ifcopenshell.open(str(path))
     except Exception as exc:  # IfcOpenShell raises its own Error, RuntimeError, ...

@@ -103,11 +103,21 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
     seeds = list(range(args.world_seed_start, args.world_seed_start + k))
     duration = args.duration if args.duration is not None else (30.0 if args.quick else 120.0)
     starts = args.gbl_starts if args.gbl_starts is not None else 3
-    log = (lambda s: None) if args.no_progress else \
-        (lambda s: print(s, file=sys.stderr, flush=True))
-    res = world_seed_benchmark(grid, pgbm, seeds, worlds=worlds, duration=duration,
-                               starts=starts, methods=methods,
-                               global_seeds=args.seeds or 10, progress=log)
+    from ..progress import Progress
+
+    # One line per finished sequence, and in a log file a timer line at least every 30 s.
+    bar = Progress(len(seeds) * len(worlds), "world seeds", "sequences", bar=False,
+                   enabled=not args.no_progress)
+
+    def log(line: str) -> None:
+        if not args.no_progress:
+            print(line, file=sys.stderr, flush=True)
+        bar.update()
+
+    with bar:
+        res = world_seed_benchmark(grid, pgbm, seeds, worlds=worlds, duration=duration,
+                                   starts=starts, methods=methods,
+                                   global_seeds=args.seeds or 10, progress=log)
     res["building"] = name
     write_text_atomic(out / "robustness.json", json.dumps(res, indent=1) + "\n")
     md = f"Building: {name}.\n\n" + markdown(res)

@@ -37,9 +37,11 @@ def one_line(err: str) -> str:
 # configs
 # --------------------------------------------------------------------------------------
 def test_the_repository_configs_are_the_installed_package_data():
-    assert (ROOT / "configs").resolve() == configfiles.CONFIG_DIR
-    toml = (ROOT / "pyproject.toml").read_text()
-    assert '"configs/*.yaml"' in toml  # shipped by pip install .
+    # The package in use (editable or installed by pip) carries the repository's files.
+    repo = {p.name: p.read_bytes() for p in (ROOT / "configs").glob("*.yaml")}
+    installed = {p.name: p.read_bytes() for p in configfiles.CONFIG_DIR.glob("*.yaml")}
+    assert repo and installed == repo
+    assert (ROOT / "configs").resolve() == ROOT / "src" / "ogm2pgbm_jax" / "configs"
 
 
 def test_every_builtin_config_loads_with_the_loader_its_use_line_names():

@@ -99,7 +99,9 @@ def main() -> None:
         if len(devices) > 1:  # poses laid out over the devices beforehand, as poses_1 is on one
             mesh = jax.sharding.Mesh(np.asarray(devices), ("poses",))
             split = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("poses"))
-            poses_n = jax.device_put(jax.numpy.asarray(poses, jax.numpy.float32), split)
+            poses_n = jax.numpy.asarray(poses, jax.numpy.float32)
+            if poses.shape[0] % len(devices) == 0:  # else cast_rays_sharded pads them itself
+                poses_n = jax.device_put(poses_n, split)
             runs.append((f"jax-{len(devices)}dev",
                          lambda: og.cast_rays_sharded(rcm, poses_n, angles_d, args.max_range)))
         rows = []

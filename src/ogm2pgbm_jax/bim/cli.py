@@ -37,8 +37,8 @@ def run_ifc2ogm(args: argparse.Namespace) -> int:
         if not model.exists():
             _progress(f"no model given: writing the built-in synthetic office to {model}")
             synthetic_office(model)
-    with warnings.catch_warnings():  # printed below, as one line each
-        warnings.simplefilter("ignore")
+    with warnings.catch_warnings():  # the storey warnings are printed below, one line each
+        warnings.filterwarnings("ignore", message=r"storey .* of its mapped cells are obstacles")
         maps = _convert(args, model)
     files = write_maps(maps, out, preview=args.preview)
     _report(maps, model, out, files)

@@ -15,6 +15,7 @@ Same files; one trajectory per start / seed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -180,17 +181,14 @@ def _default_map(seq_path: Path, map_path: Path | None, required: bool) -> Path 
     return None
 
 
+@contextlib.contextmanager
 def _running(label: str, runs: int, enabled: bool):
     """A progress report for one long jitted call (a line at least every 30 s in a log)."""
     from ..progress import Progress
 
-    class _Done(Progress):
-        def __exit__(self, exc_type, *rest):
-            if exc_type is None:
-                self.update(self.total)
-            super().__exit__(exc_type, *rest)
-
-    return _Done(runs, label, "runs", enabled=enabled, bar=False)
+    with Progress(runs, label, "runs", enabled=enabled, bar=False) as bar:
+        yield
+        bar.update(runs)
 
 
 def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, runs, perturbation,

@@ -75,12 +75,20 @@ def test_bag_without_the_named_topics(tmp_path):
 # --------------------------------------------------------------------------------------
 # CARMEN
 # --------------------------------------------------------------------------------------
-def _first_flaser(path):
+def _flaser_lines(path):
     with gzip.open(path, "rt") as f:
-        for line in f:
-            t = line.split()
-            if t and t[0] == "FLASER":
-                return t
+        return [t for t in (line.split() for line in f) if t and t[0] == "FLASER"]
+
+
+def _assert_poses(got, want):
+    """x, y bit for bit; the yaw up to its wrap into [-pi, pi)."""
+    got, want = np.asarray(got), np.asarray(want)
+    np.testing.assert_array_equal(got[:, :2], want[:, :2])
+    np.testing.assert_allclose(np.angle(np.exp(1j * (got[:, 2] - want[:, 2]))), 0, atol=1e-12)
+
+
+def _first_flaser(path):
+    return _flaser_lines(path)[0]
 
 
 @needs_carmen
@@ -99,9 +107,28 @@ def test_carmen_logs_load(name, scans):
     assert seq.start_time + seq.scan_stamps[0] == float(t[-3])
     np.testing.assert_array_equal(seq.ranges[0][:5], np.float32([float(v) for v in t[2:7]]))
     np.testing.assert_array_equal(seq.gt_stamps, seq.scan_stamps)
-    # Odometry from the timestamped ODOM lines, in time order; no-return beams are inf.
-    assert len(seq.odom_stamps) > 5 * scans and np.all(np.diff(seq.odom_stamps) > 0)
+    # The scans keep the file's order: every FLASER pose, line by line.
+    flaser = _flaser_lines(path)
+    _assert_poses(seq.gt_poses, [[float(v) for v in t[2 + n:5 + n]] for t in flaser])
+    # Stamps: strictly increasing; the file's own wherever the file's are in order, and the
+    # number changed is the number of stamps the log has out of order (counted, reported).
+    file_ts = np.array([float(t[-3]) for t in flaser])
+    got = seq.scan_stamps + seq.start_time
+    assert np.all(np.diff(seq.scan_stamps) > 0)
+    changed = int(np.sum(got != file_ts))
+    repairs = seq.metadata["source"]["repairs"]["scan"]
+    assert changed == repairs["out_of_order_stamps"] <= np.sum(np.diff(file_ts) <= 0)
+    if changed == 0:
+        # Odometry from the timestamped ODOM lines, in time order.
+        assert seq.metadata["source"]["odometry"] == "ODOM"
+        assert len(seq.odom_stamps) > 5 * scans and np.all(np.diff(seq.odom_stamps) > 0)
+    else:
+        # The scan stamps needed repair: odometry from the scans' own fields.
+        _assert_poses(seq.odom_poses, [[float(v) for v in t[5 + n:8 + n]] for t in flaser])
+    # No-return beams (the scanner's saturation value) are inf, and counted.
     assert np.isinf(seq.ranges).any() and np.isfinite(seq.ranges).mean() > 0.95
+    assert repairs is not None and seq.metadata["source"]["repairs"]["ranges"][
+        "over_max_ranges"] == int(np.isinf(seq.ranges).sum())
 
 
 SYNTH = """# a synthetic log
@@ -121,7 +148,8 @@ def test_synthetic_carmen_log(tmp_path):
     path.write_text(SYNTH)
     seq = load_carmen(path)
     assert seq.num_scans == 2 and seq.num_beams == 4
-    np.testing.assert_allclose(seq.lidar.angles, -np.pi / 2 + np.arange(4) * np.pi / 4)
+    # CARMEN's rule for a beam count it does not know: 180 deg from -90 deg, pi / (n - 1).
+    np.testing.assert_allclose(seq.lidar.angles, -np.pi / 2 + np.arange(4) * np.pi / 3)
     # Stamp-0 ODOM lines are skipped; the others give the odometry.
     np.testing.assert_array_equal(seq.odom_stamps + seq.start_time, [0.5, 1.0, 1.5])
     np.testing.assert_array_equal(seq.gt_poses, [[0.05, 0.0, 0.1], [0.15, 0.0, 0.1]])
@@ -154,7 +182,7 @@ def test_bad_carmen_lines_name_file_and_line(tmp_path, bad, msg):
 def test_carmen_without_scans(tmp_path):
     path = tmp_path / "e.log"
     path.write_text("ODOM 0 0 0 0 0 0 0.5 host 0.5\n")
-    with pytest.raises(Ogm2PgbmError, match="no FLASER or ROBOTLASER1 scan"):
+    with pytest.raises(Ogm2PgbmError, match="e.log: no laser scan in the log"):
         load_carmen(path)
 
 

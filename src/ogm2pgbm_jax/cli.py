@@ -11,6 +11,7 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -568,6 +569,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command != "map-info":
         _enable_compilation_cache()
+    previous = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
         return int(args.func(args) or 0)
     except Ogm2PgbmError as exc:
@@ -576,6 +579,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ogm2pgbm-jax: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = previous
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning of ours (a ``UserWarning``: a repaired log, a storey map that is mostly
+    obstacle) as one line, without the source line Python would print under it."""
+    stream = file or sys.stderr
+    if issubclass(category, UserWarning) and not issubclass(category, DeprecationWarning):
+        print(f"ogm2pgbm-jax: warning: {message}", file=stream)
+    else:
+        stream.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
 if __name__ == "__main__":  # pragma: no cover

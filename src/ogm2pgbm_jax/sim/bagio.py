@@ -19,10 +19,13 @@ those of :mod:`ogm2pgbm_jax.pgbm.rosbag`.
 Import (:func:`read_sequence_bag`): any ROS 1 bag or ROS 2 bag directory with a LaserScan
 topic and an Odometry topic (or, without one, the ``odom`` -> ``base_link`` transforms on
 ``/tf``); ground truth (an Odometry topic) and IMU (an Imu topic) are used when present.
-Messages are ordered by their header stamps; a repeated stamp keeps its first message.
-``start_time`` becomes the whole second of the earliest stamp.  The LiDAR geometry comes
-from the first scan (float32 fields of the message), ``T_base_laser`` from ``/tf_static``.
-Ranges outside ``[range_min, range_max]``, NaN and -inf become ``inf``.
+Each topic keeps the bag's (recording) order; its header stamps are repaired like a log's
+(:mod:`.repair`: exact duplicate messages dropped, stamps out of order, implausible or
+repeated interpolated or spread), every repair counted in ``metadata["source"]["repairs"]``
+and reported in one warning line.  ``start_time`` becomes the whole second of the earliest
+stamp.  The LiDAR geometry comes from the first scan (float32 fields of the message),
+``T_base_laser`` from ``/tf_static``.  Readings outside ``[range_min, range_max]``, zero,
+NaN and -inf become ``inf`` (counted).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from ..pgbm.rosbag import (
     write_bag_atomically,
 )
 from ..sensors.lidar import LidarSpec
+from .repair import PLAUSIBLE_SPAN, clean_ranges, repair_stamps, warn_repairs
 from .sequence import Sequence
 
 _MAX_STAMP_NS = (2**31 - 1) * 10**9
@@ -192,12 +196,21 @@ def _ns(header: Any) -> int:
     return int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
 
 
-def _dedup(ns: np.ndarray, *arrays: np.ndarray):
-    """Order by stamp (stable) and drop repeated stamps (the first message is kept)."""
-    order = np.argsort(ns, kind="stable")
-    ns = ns[order]
-    keep = np.concatenate([[True], np.diff(ns) > 0]) if len(ns) else np.zeros(0, bool)
-    return (ns[keep],) + tuple(a[order][keep] for a in arrays)
+def _repair(ns: np.ndarray, values: np.ndarray, start_ns: int, what: str,
+            repairs: dict[str, dict[str, int]], stream: str) -> tuple[np.ndarray, np.ndarray]:
+    """Seconds since ``start_ns`` of one topic's messages, kept in the bag's (recording) order
+    with their header stamps repaired (:func:`.repair.repair_stamps`): exact duplicates
+    dropped, stamps out of order or repeated interpolated / spread."""
+    if len(ns) == 0:
+        return np.zeros(0), values[:0]
+    rel = (ns - start_ns) / 1e9
+    flat = values.reshape(len(values), -1)
+    same = np.zeros(len(ns), bool)
+    same[1:] = (flat[1:] == flat[:-1]).all(axis=1) | (
+        np.isnan(flat[1:]) & np.isnan(flat[:-1])).all(axis=1)
+    stamps, keep, counts = repair_stamps(rel, same, what=what)
+    repairs[stream] = counts
+    return stamps, values[keep]
 
 
 def read_sequence_bag(
@@ -296,10 +309,11 @@ def read_sequence_bag(
     if not odom:
         raise ParameterError(f"{path}: no odometry ({odom_topic!r} absent and no "
                              f"{odom_frame} -> {base_frame} on /tf)")
-    beams = {len(s[1]) for s in scans}
-    if len(beams) != 1:
-        raise ParameterError(f"{path}: scans on {scan_topic!r} differ in beam count "
-                             f"({sorted(beams)})")
+    for k, s in enumerate(scans):
+        if len(s[1]) != len(scans[0][1]):
+            raise ParameterError(
+                f"{path}: scan {k} on {scan_topic!r} (stamp {s[0] / 1e9:.9f} s) has {len(s[1])} "
+                f"beams, the first scan {len(scans[0][1])}: a bag must keep one beam count")
     scan_ns = np.array([s[0] for s in scans], np.int64)
     ranges = np.stack([s[1] for s in scans])
     period = float(np.median(np.diff(np.sort(scan_ns)))) / 1e9 if len(scans) > 1 else 0.025
@@ -310,10 +324,7 @@ def read_sequence_bag(
         scan_time=info["scan_time"] if info["scan_time"] > 0 else max(period, 1e-6),
         name=f"bag:{scan_topic}",
     )
-    with np.errstate(invalid="ignore"):
-        bad = ~(np.isfinite(ranges) & (ranges >= np.float32(lidar.range_min))
-                & (ranges <= np.float32(lidar.range_max)))
-    ranges = np.where(bad, np.float32(np.inf), ranges).astype(np.float32)
+    ranges, range_counts = clean_ranges(ranges, lidar.range_min, lidar.range_max)
     laser_frame = scans[0][2].lstrip("/")
     tbl = static.get((base_frame, laser_frame), (0.0, 0.0, 0.0))
 
@@ -324,23 +335,27 @@ def read_sequence_bag(
     o_ns, o_val = arr(odom)
     g_ns, g_val = arr(gt) if gt else (np.zeros(0, np.int64), np.zeros((0, 3)))
     i_ns, i_val = arr(imu) if imu else (np.zeros(0, np.int64), np.zeros((0, 1)))
-    scan_ns, ranges = _dedup(scan_ns, ranges)
-    o_ns, o_val = _dedup(o_ns, o_val)
-    g_ns, g_val = _dedup(g_ns, g_val)
-    i_ns, i_val = _dedup(i_ns, i_val)
-    first = min(int(a[0]) for a in (scan_ns, o_ns, g_ns, i_ns) if len(a))
+    every = np.concatenate([scan_ns, o_ns, g_ns, i_ns])
+    med = np.median(every.astype(np.float64))
+    plausible = (every >= 0) & (np.abs(every.astype(np.float64) - med) <= PLAUSIBLE_SPAN * 1e9)
+    first = int(every[plausible].min())
     start_ns = (first // 10**9) * 10**9
-
-    def rel(ns: np.ndarray) -> np.ndarray:
-        return (ns - start_ns) / 1e9
+    repairs: dict[str, dict[str, int]] = {"ranges": range_counts}
+    scan_t, ranges = _repair(scan_ns, ranges, start_ns, f"{path}: {scan_topic} stamps", repairs,
+                             "scan")
+    o_t, o_val = _repair(o_ns, o_val, start_ns, f"{path}: odometry stamps", repairs, "odometry")
+    g_t, g_val = _repair(g_ns, g_val, start_ns, f"{path}: ground-truth stamps", repairs,
+                         "ground-truth")
+    i_t, i_val = _repair(i_ns, i_val, start_ns, f"{path}: IMU stamps", repairs, "IMU")
+    warn_repairs(str(path), repairs)
 
     try:
         return Sequence(
-            lidar=lidar, scan_stamps=rel(scan_ns), ranges=ranges, odom_stamps=rel(o_ns),
-            odom_poses=o_val, gt_stamps=rel(g_ns), gt_poses=g_val, imu_stamps=rel(i_ns),
+            lidar=lidar, scan_stamps=scan_t, ranges=ranges, odom_stamps=o_t,
+            odom_poses=o_val, gt_stamps=g_t, gt_poses=g_val, imu_stamps=i_t,
             imu_yaw_rate=i_val.reshape(-1), T_base_laser=np.asarray(tbl),
             start_time=start_ns // 10**9, name=name or path.stem,
-            metadata={"source": {"format": "rosbag", "file": str(path),
+            metadata={"source": {"format": "rosbag", "file": str(path), "repairs": repairs,
                                  "topics": {"scan": scan_topic,
                                             "odom": odom_topic if use_odom else "/tf",
                                             "groundtruth": groundtruth_topic if use_gt else None,

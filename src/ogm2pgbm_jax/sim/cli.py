@@ -139,9 +139,20 @@ def _cmd_sequence_info(args: argparse.Namespace) -> int:
           f"of {math.degrees(lid.angle_increment):.4f} deg, {lid.range_min:g}..{lid.range_max:g} m")
     print(f"start time  {seq.start_time:.0f} (Unix s)")
     print(f"drive       {seq.drive or 'unknown'}")
-    for key in ("world", "overlap", "seed", "source"):
+    source = seq.metadata.get("source")
+    for key in ("world", "overlap", "seed"):
         if key in seq.metadata:
             print(f"{key:<11} {seq.metadata[key]}")
+    if isinstance(source, dict):
+        from .repair import describe_repairs
+
+        brief = {k: v for k, v in source.items() if k not in ("repairs", "skipped_messages")}
+        print(f"source      {brief}")
+        repairs = describe_repairs(source.get("repairs") or {})
+        print(f"repairs     {'; '.join(repairs) if repairs else 'none'}")
+        if source.get("skipped_messages"):
+            skipped = ", ".join(f"{k} {v}" for k, v in sorted(source["skipped_messages"].items()))
+            print(f"skipped     {skipped} (message types not read)")
     return 0
 
 

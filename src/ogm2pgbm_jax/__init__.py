@@ -11,8 +11,8 @@ __version__ = "0.1.0"  # first: submodules read it while the package initialises
 from ._lazy import lazy_exports
 from .errors import MapError, Ogm2PgbmError, ParameterError
 
-_SUBPACKAGES = ("align", "bim", "configfiles", "eval", "filters", "gbl", "maps", "pgbm", "se2",
-                "sensors", "sim")
+_SUBPACKAGES = ("align", "bim", "configfiles", "eval", "filters", "gbl", "mapping", "maps", "pgbm",
+                "se2", "sensors", "sim")
 __getattr__, __dir__ = lazy_exports(__name__, globals(), {
     ".maps": ["OccupancyGrid", "builtin_map", "distance_field", "grid_to_world", "load_map",
               "save_map", "world_to_grid"],
@@ -22,6 +22,7 @@ __getattr__, __dir__ = lazy_exports(__name__, globals(), {
     ".sensors.lidar": ["LidarSpec"],
     ".sim": ["Sequence", "SimConfig", "load_sequence", "save_sequence", "simulate"],
     ".filters": ["amcl", "gmcl", "run_filter"],
+    ".mapping": ["map_from_scans"],
     ".configfiles": ["config_path", "list_configs"],
 }, submodules=_SUBPACKAGES)
 
@@ -30,10 +31,12 @@ __all__ = sorted({"__version__", "MapError", "Ogm2PgbmError", "ParameterError",
                  - {"TYPE_CHECKING", "annotations", "lazy_exports"})
 
 if TYPE_CHECKING:  # what the names are, for type checkers and editors
-    from . import align, bim, configfiles, eval, filters, gbl, maps, pgbm, se2, sensors, sim
+    from . import (align, bim, configfiles, eval, filters, gbl, mapping, maps, pgbm, se2, sensors,
+                   sim)
     from .bim import LIDAR_HEIGHT, IfcMaps, StoreyMap, ifc_to_maps, synthetic_office
     from .configfiles import config_path, list_configs
     from .filters import amcl, gmcl, run_filter
+    from .mapping import map_from_scans
     from .maps import (OccupancyGrid, builtin_map, distance_field, grid_to_world, load_map,
                        save_map, world_to_grid)
     from .pgbm import PgbmConfig, PoseGraphMap, Submap, load_pgbm, ogm_to_pgbm, save_pgbm

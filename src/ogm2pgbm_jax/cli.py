@@ -546,7 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # In --help order.
-_SUBCOMMAND_MODULES = (".bim.cli", ".sim.cli", ".filters.cli", ".eval.cli")
+_SUBCOMMAND_MODULES = (".bim.cli", ".sim.cli", ".mapping.cli", ".filters.cli", ".eval.cli")
 
 
 def _enable_compilation_cache() -> None:

@@ -106,6 +106,10 @@ def _interp_poses(stamps: np.ndarray, poses: np.ndarray, query: np.ndarray) -> n
     return out
 
 
+#: Poses (x, y, yaw) at given stamps, interpolated as :meth:`Sequence.odometry_at` does.
+interp_poses = _interp_poses
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Sequence:
     """One robot run: scans, odometry, IMU, ground truth (numpy arrays, read-only).

@@ -200,7 +200,8 @@ def test_a_sequence_knows_its_drive(seqs):
 
 @pytest.mark.parametrize("drive, method, expect", [
     ("holonomic", "amcl", "amcl_paper"), ("holonomic", "gmcl", "gmcl_paper"),
-    ("differential", "amcl", None), (None, "amcl", None)])
+    ("differential", "amcl", "amcl_logs"), ("differential", "gmcl", "gmcl_logs"),
+    (None, "amcl", None)])
 def test_localize_without_config_picks_settings_for_the_robot(seqs, drive, method, expect,
                                                                 tmp_path, capsys):
     out = tmp_path / "out"

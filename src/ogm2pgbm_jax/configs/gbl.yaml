@@ -12,6 +12,7 @@ loss_scale: 1.0
 robust_odometry: false  # the robust loss also on the odometry / prior factors
 odom_sigma_xy: [0.005, 0.03]    # a + b * distance (wheel odometry is good over a window)
 odom_sigma_yaw: [0.002, 0.03]   # a + b * |turn|
+odom_sigma_yaw_per_m: 0.0      # ... + c * distance (real odometry drifts with distance)
 prior_sigma: [0.05, 0.05, 0.02] # on the oldest node, carried over
 lm_iterations: 8
 lm_tol: 1.0e-6

@@ -31,6 +31,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if not args.coordinator:
             raise ParameterError("--num-processes > 1 needs --coordinator HOST:PORT")
         initialize(args.coordinator, args.num_processes, args.process_id)
+    if args.log is not None:
+        return _cmd_log(args, t0)
     if args.world_seeds is not None:
         return _cmd_world_seeds(args, t0)
     cfg = ReproduceConfig.preset(
@@ -131,6 +133,54 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
     return 0
 
 
+def _cmd_log(args: argparse.Namespace, t0: float) -> int:
+    """``reproduce --log LOG``: every method on a real log (:mod:`.logbench`)."""
+    import json
+
+    from .._fileio import check_output_dir, write_text_atomic
+    from ..maps.io import load_map, save_map
+    from ..sim.load import load_sequence
+    from .logbench import METHOD_NAMES, figure, log_benchmark, markdown, public
+
+    if args.world_seeds is not None:
+        raise ParameterError("--log and --world-seeds are two benchmarks; give one")
+    methods = _list(args.methods) or METHOD_NAMES
+    for m in methods:
+        if m not in METHOD_NAMES:
+            raise ParameterError(f"--methods with --log: unknown method {m!r}; expected some "
+                                 f"of {','.join(METHOD_NAMES)}")
+    seeds = args.seeds if args.seeds is not None else 10
+    if seeds < 1:
+        raise ParameterError(f"--seeds must be an integer >= 1, got {seeds}")
+    if args.odom_seed < 0:
+        raise ParameterError(f"--odom-seed must be an integer >= 0, got {args.odom_seed}")
+    out = check_output_dir(Path(args.output))
+    if (out / "log_benchmark.json").exists() and not args.force:
+        raise ParameterError(f"{out} already holds log_benchmark.json; use --force to overwrite "
+                             "or choose another -o")
+    grid = load_map(args.map) if args.map else None
+    seq = load_sequence(args.log)
+    say = (lambda line: None) if args.no_progress else (
+        lambda line: print(line, file=sys.stderr, flush=True))
+    res = log_benchmark(seq, grid=grid, seeds=seeds, methods=methods, odometry=args.odometry,
+                        odom_seed=args.odom_seed, seed=args.seed or 0, progress=say)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    if grid is None:
+        save_map(res["_grid"], out / "map.yaml")
+        files += ["map.yaml", "map.pgm"]
+    md = markdown(res)
+    write_text_atomic(out / "log_benchmark.md", md)
+    write_text_atomic(out / "log_benchmark.json", json.dumps(public(res), indent=1) + "\n")
+    files += ["log_benchmark.md", "log_benchmark.json"]
+    if not args.no_figures:
+        figure(res, out / "log_benchmark.png")
+        files.append("log_benchmark.png")
+    print(md)
+    print(f"wrote {out}/: {', '.join(files)} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "reproduce",
@@ -187,6 +237,24 @@ def register(subparsers: Any) -> None:
                         "on world seeds 1-6)")
     r.add_argument("--worlds", default=None, metavar="LIST",
                    help="world types for --world-seeds (default empty,reality,disaster)")
+    lg = p.add_argument_group("a real log (instead of the simulated sequences)")
+    lg.add_argument("--log", default=None, metavar="LOG",
+                    help="run every method on a real log with reference poses (a CARMEN log, "
+                         "a ROS bag with ground truth, a sequence directory): builds the map "
+                         "from the log (or takes --map), synthesizes odometry from the "
+                         "reference poses where the log's own has been corrected with them "
+                         "(--odometry), runs AMCL, GMCL, GBL pose tracking and AMCL, GMCL, "
+                         "GMCL+GBL global localization, --seeds runs each (default 10), with "
+                         "the packaged real-log settings; writes log_benchmark.md / .json / "
+                         ".png (and map.yaml)")
+    lg.add_argument("--map", type=Path, default=None, metavar="MAP.yaml",
+                    help="with --log: the map to localize in (default: built from the log)")
+    lg.add_argument("--odometry", choices=("auto", "log", "synthetic"), default="auto",
+                    help="with --log: the log's odometry, odometry synthesized from the "
+                         "reference poses, or auto (synthesize when the log's odometry stays "
+                         "within 0.25 m of the reference: a corrected log)")
+    lg.add_argument("--odom-seed", type=int, default=0, metavar="N",
+                    help="with --log: seed of the synthesized odometry's noise (default 0)")
     p.add_argument("--force", action="store_true",
                    help="write into OUTDIR even if it holds results of another configuration")
     p.add_argument("--no-figures", action="store_true", help="tables and results.json only")

@@ -206,11 +206,15 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, runs, p
     from ..maps.io import load_map
     from ..pgbm.io import load_pgbm
     from ..sim import load_sequence
-    from .config import motion_model_mismatch
+    from .config import DEFAULT_GBL_CONFIGS, motion_model_mismatch
     from .pf import gmcl
 
-    cfg = load_config(gbl_config, **(gbl_overrides or {}))
     seq = load_sequence(seq_dir)
+    if gbl_config is None and seq.drive in DEFAULT_GBL_CONFIGS:
+        gbl_config = DEFAULT_GBL_CONFIGS[seq.drive]
+        _progress(f"gbl settings: built-in {gbl_config} (fits the {seq.drive} robot; "
+                  "--gbl-config to choose)")
+    cfg = load_config(gbl_config, **(gbl_overrides or {}))
     map_path = _default_map(seq_dir, map_path, required=False)
     grid = load_map(map_path) if map_path is not None else None
     if method == "gmcl+gbl" and grid is None:

@@ -489,13 +489,23 @@ def canonical_parameters(d: dict[str, Any], where: str = "filter config") -> dic
 #: sequence's drive, method and mode; None = the filter's defaults (nav2's, differential
 #: drive).  Holonomic: the paper's settings, which track best on the simulator's robot; for
 #: global localization nav2's defaults with the omni model (AMCL) and the paper's GMCL with
-#: recovery, which converge most often (README, "Default settings").
+#: recovery, which converge most often (README, "Default settings").  Differential (the real
+#: logs' robots): the real-log settings, whose odometry noise fits wheel odometry and scans
+#: far apart (nav2's alphas of 0.2 lose the Intel log even with perfect odometry).
 DEFAULT_CONFIGS: dict[tuple[str | None, str, bool], str | None] = {
     ("holonomic", "amcl", False): "amcl_paper",
     ("holonomic", "amcl", True): "amcl_omni",
     ("holonomic", "gmcl", False): "gmcl_paper",
     ("holonomic", "gmcl", True): "gmcl_recovery",
+    ("differential", "amcl", False): "amcl_logs",
+    ("differential", "amcl", True): "amcl_logs",
+    ("differential", "gmcl", False): "gmcl_logs",
+    ("differential", "gmcl", True): "gmcl_logs",
 }
+
+#: The GBL settings ``localize`` runs when ``--gbl-config`` is not given, by drive (else
+#: ``gbl.yaml``, the defaults).
+DEFAULT_GBL_CONFIGS: dict[str, str] = {"differential": "gbl_logs"}
 
 
 def default_config_name(method: str, drive: str | None, global_localization: bool = False

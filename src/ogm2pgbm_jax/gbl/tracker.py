@@ -92,6 +92,9 @@ class GBLConfig:
     # (0.02 + 0.10 d) lets the scans of clutter bend the window and the track drift away.
     odom_sigma_xy: tuple[float, float] = (0.005, 0.03)
     odom_sigma_yaw: tuple[float, float] = (0.002, 0.03)
+    # ... plus this many radians per metre driven on the yaw (real odometry's heading drifts
+    # with distance; the simulator's hardly does: 0).
+    odom_sigma_yaw_per_m: float = 0.0
     prior_sigma: tuple[float, float, float] = (0.05, 0.05, 0.02)
     lm_iterations: int = 8
     lm_tol: float = 1e-6              # LM stops when the relative cost change is below this
@@ -263,6 +266,8 @@ def _odom_residual(a, b, meas, cfg: GBLConfig):
     dist = jnp.hypot(meas[:, 0], meas[:, 1])
     s_xy = cfg.odom_sigma_xy[0] + cfg.odom_sigma_xy[1] * dist
     s_yaw = cfg.odom_sigma_yaw[0] + cfg.odom_sigma_yaw[1] * jnp.abs(meas[:, 2])
+    if cfg.odom_sigma_yaw_per_m:
+        s_yaw = s_yaw + cfg.odom_sigma_yaw_per_m * dist
     r_xy = (rel - meas[:, :2]) / s_xy[:, None]
     r_yaw = jnp.sin(b[:, 2] - a[:, 2] - meas[:, 2]) / s_yaw
     return jnp.concatenate([r_xy, r_yaw[:, None]], -1)

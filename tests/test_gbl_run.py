@@ -102,6 +102,11 @@ def test_run_gbl_tracks_from_every_perturbed_start(office):
     # Deterministic: the same key gives the same bits.
     again = run_gbl(jax.random.key(0), pgbm, seq, num_starts=4, config=CFG, grid=grid)
     assert np.array_equal(again.poses, res.poses)
+    # Explicit starts: the same starts given as a list run the same program, bit for bit.
+    starts = perturbed_starts(jax.random.key(0), seq.scan_groundtruth()[0], 4,
+                              (0.3, np.deg2rad(10.0)))
+    given = run_gbl(None, pgbm, seq, starts=starts, config=CFG, grid=grid)
+    assert np.array_equal(given.poses, res.poses)
 
 
 def test_run_gmcl_gbl_hands_off_once_gmcl_is_certain(office):
@@ -174,6 +179,8 @@ def test_bad_run_arguments_are_errors(office):
         run_gbl(jax.random.key(0), pgbm, seq, perturbation=(-1.0, 0.1), config=CFG)
     with pytest.raises(ParameterError, match="PoseGraphMap"):
         run_gbl(jax.random.key(0), grid, seq, config=CFG)
+    with pytest.raises(ParameterError, match=r"starts must be a finite \(S, 3\) array"):
+        run_gbl(None, pgbm, seq, starts=np.zeros((2, 2)), config=CFG)
     with pytest.raises(ParameterError, match="handoff_cov"):
         run_gmcl_gbl(jax.random.key(0), pgbm, grid, seq, handoff_cov=0.0)
 

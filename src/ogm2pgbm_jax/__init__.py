@@ -22,6 +22,7 @@ __getattr__, __dir__ = lazy_exports(__name__, globals(), {
     ".sensors.lidar": ["LidarSpec"],
     ".sim": ["Sequence", "SimConfig", "load_sequence", "save_sequence", "simulate"],
     ".filters": ["amcl", "gmcl", "run_filter"],
+    ".gbl": ["run_gbl", "run_gmcl_gbl"],
     ".mapping": ["map_from_scans"],
     ".configfiles": ["config_path", "list_configs"],
 }, submodules=_SUBPACKAGES)
@@ -36,6 +37,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
     from .bim import LIDAR_HEIGHT, IfcMaps, StoreyMap, ifc_to_maps, synthetic_office
     from .configfiles import config_path, list_configs
     from .filters import amcl, gmcl, run_filter
+    from .gbl import run_gbl, run_gmcl_gbl
     from .mapping import map_from_scans
     from .maps import (OccupancyGrid, builtin_map, distance_field, grid_to_world, load_map,
                        save_map, world_to_grid)

@@ -196,6 +196,9 @@ def log_benchmark(sequence: Any, *, grid: Any = None, seeds: int = 10,
             "trans_rmse_m_median": med([r["trans_rmse_m"] for r in ok]),
             "trans_rmse_m_median_all": med([r["trans_rmse_m"] for r in rs]),
             "max_error_m_successful": max((r["max_error_m"] for r in ok), default=None),
+            "time_lost_fraction_max": max((r["time_lost_fraction"] for r in ok), default=None),
+            "convergence_time_s_median": med([r["convergence_time_s"] for r in ok]),
+            "convergence_time_s_max": max((r["convergence_time_s"] for r in ok), default=None),
             "paper_converged": sum(bool(r["paper_converged"]) for r in rs)}
     return {"log": str(sequence.name), "scans": int(sequence.num_scans),
             "duration_s": float(sequence.duration), "map": map_note, "odometry": odo,
@@ -225,16 +228,25 @@ def markdown(result: dict[str, Any]) -> str:
              f"{s['gmcl']}, {s['gbl']}. Pose tracking: AMCL and GMCL from the reference pose "
              "with their initial covariance, GBL from starts perturbed by 0.3 m / 10 deg; "
              "global: from no pose. A run succeeds when, after first coming within 0.5 m, it "
-             "is farther for at most 5 % of its scans and ends within 0.5 m.")
+             "is farther for at most 5 % of its scans and ends within 0.5 m; it converges "
+             "after its last excursion beyond 0.5 m of 2 s or more (with scans seconds apart "
+             "one bad scan is such an excursion, so a global run's convergence time can be "
+             "that of a late one-scan blip).")
     lines = [intro, "", "| method | runs | success | median RMSE (successful) [cm] | "
              "median RMSE (all) [cm] | max error after convergence (successful) [m] | "
-             "converged, paper's rule |", "|---|---|---|---|---|---|---|"]
+             "time lost, max (successful) | global: convergence time, median / max "
+             "(successful) [s] | converged, paper's rule |",
+             "|---|---|---|---|---|---|---|---|---|"]
     f = lambda v, k=100.0: "-" if v is None else f"{v * k:.2f}"
     for name, row in result["summary"].items():
         lines.append(f"| {name.upper()} | {row['runs']} | {100 * row['success_rate']:.0f} % | "
                      f"{f(row['trans_rmse_m_median'])} | {f(row['trans_rmse_m_median_all'])} | "
-                     f"{f(row['max_error_m_successful'], 1.0)} | {row['paper_converged']}/"
-                     f"{row['runs']} |")
+                     f"{f(row['max_error_m_successful'], 1.0)} | "
+                     f"{f(row['time_lost_fraction_max'])} % | "
+                     + (f"{f(row['convergence_time_s_median'], 1.0)} / "
+                        f"{f(row['convergence_time_s_max'], 1.0)}"
+                        if name.endswith("global") or name == "gmcl+gbl" else "-")
+                     + f" | {row['paper_converged']}/{row['runs']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -263,8 +275,9 @@ def figure(result: dict[str, Any], path: Any) -> None:
                 label=f"{name.upper()} (seed 0)")
         err = np.hypot(*(r.poses[..., :2] - gt[None, :, :2]).transpose(2, 0, 1))
         for s in range(err.shape[0]):
+            rate = 100 * result["summary"][name]["success_rate"]
             ax2.plot(seq.scan_stamps, np.maximum(err[s], 1e-3), lw=0.6, color=colors(k),
-                     alpha=0.55, label=name.upper() if s == 0 else None)
+                     alpha=0.55, label=f"{name.upper()}: {rate:.0f} % ok" if s == 0 else None)
     ax.plot(gt[:, 0], gt[:, 1], "k--", lw=0.8, label="reference")
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -275,9 +288,8 @@ def figure(result: dict[str, Any], path: Any) -> None:
     ax2.set_yscale("log")
     ax2.set_xlabel("time [s]")
     ax2.set_ylabel("translational error [m]")
-    rates = ", ".join(f"{n.upper()} {100 * v['success_rate']:.0f} %"
-                      for n, v in result["summary"].items())
-    ax2.set_title(f"error of every run; success: {rates}", fontsize=9)
+    ax2.set_title(f"translational error of all {result['seeds']} runs per method",
+                  fontsize=10)
     ax2.grid(True, alpha=0.3, which="both")
     ax2.legend(fontsize=7, loc="upper right", ncol=2)
     _save(fig, Path(path))

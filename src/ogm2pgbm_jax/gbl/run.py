@@ -255,7 +255,7 @@ def perturbed_starts(key: jax.Array, pose: Any, num_starts: int,
 def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
             perturbation: tuple[float, float] = (0.3, np.deg2rad(10.0)),
             config: Any = None, grid: Any = None, initial_pose: Any = None,
-            mode: str = "probability", convert_lidar: bool = False):
+            mode: str = "probability", convert_lidar: bool = False, starts: Any = None):
     """Pose tracking with the sliding-window graph-based localizer, all starts in one call.
 
     Args:
@@ -273,6 +273,8 @@ def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
         initial_pose: (3,) the unperturbed start (default: the ground truth at the first scan).
         mode: ``probability`` (the PGBM's submaps) or ``distance`` (the grid's distance field).
         convert_lidar: accept a PGBM built with another lidar spec (:func:`check_lidar`).
+        starts: (S, 3) explicit start poses instead of ``initial_pose`` and its perturbations
+            (``num_starts``, ``perturbation`` and ``key`` are then not used).
 
     Returns:
         :class:`~ogm2pgbm_jax.filters.RunResult` with ``method="gbl"``, poses (S, T, 3),
@@ -285,14 +287,23 @@ def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
     t0 = time.perf_counter()
     cfg = _config(config)
     seq, pts, valid, sched = _prepare(pgbm, sequence, cfg, grid, convert_lidar)
-    if initial_pose is None:
-        if seq.ground_truth is None:
-            raise ParameterError(f"sequence {seq.name!r} has no ground truth: give initial_pose")
-        initial_pose = seq.ground_truth[0]
-    p0 = np.asarray(initial_pose, np.float64).reshape(-1)
-    if p0.shape != (3,) or not np.isfinite(p0).all():
-        raise ParameterError(f"initial_pose must be three finite numbers, got {initial_pose!r}")
-    starts = perturbed_starts(key, p0, num_starts, perturbation)
+    if starts is not None:
+        starts = np.asarray(starts, np.float64)
+        if starts.ndim != 2 or starts.shape[1] != 3 or len(starts) == 0 \
+                or not np.isfinite(starts).all():
+            raise ParameterError(f"starts must be a finite (S, 3) array of poses, got shape "
+                                 f"{starts.shape}")
+    else:
+        if initial_pose is None:
+            if seq.ground_truth is None:
+                raise ParameterError(f"sequence {seq.name!r} has no ground truth: give "
+                                     "initial_pose or starts")
+            initial_pose = seq.ground_truth[0]
+        p0 = np.asarray(initial_pose, np.float64).reshape(-1)
+        if p0.shape != (3,) or not np.isfinite(p0).all():
+            raise ParameterError(f"initial_pose must be three finite numbers, got "
+                                 f"{initial_pose!r}")
+        starts = perturbed_starts(key, p0, num_starts, perturbation)
     track = _tracker(pgbm, cfg, mode, grid)
     npts, nvalid, nodom, active = _node_inputs(pts, valid, seq.odom, sched)
     out = track(jnp.asarray(starts, jnp.float32), npts, nvalid, nodom, active=active)

@@ -44,6 +44,11 @@ class StepNoise:
     alpha2: float = 0.001   # rad^2 / m^2: rotation noise from translation (0.032 rad per m)
     alpha3: float = 0.0025  # m^2 / m^2: translation noise from translation (5 % std)
     alpha4: float = 0.0001  # m^2 / rad^2: translation noise from rotation (1 cm per rad)
+    # Wheel slip / a late odometry sample: with this probability a step's heading is off by a
+    # further N(0, slip_yaw_deg) and its translation by N(0, slip_trans) (0: never).
+    slip_probability: float = 0.0
+    slip_yaw_deg: float = 10.0
+    slip_trans: float = 0.1
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -51,6 +56,9 @@ class StepNoise:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0:
                 raise ParameterError(f"odometry noise {f.name} must be a number >= 0, got {v!r}")
+        if self.slip_probability > 1:
+            raise ParameterError(f"odometry noise slip_probability must lie in [0, 1], got "
+                                 f"{self.slip_probability!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -80,6 +88,11 @@ def noisy_steps(poses: np.ndarray, noise: StepNoise, seed: int) -> np.ndarray:
     r1 = rot1 + np.sqrt(a1 * rot1 ** 2 + a2 * trans ** 2) * z[:, 0]
     tr = trans + np.sqrt(a3 * trans ** 2 + a4 * (rot1 ** 2 + rot2 ** 2)) * z[:, 1]
     r2 = rot2 + np.sqrt(a1 * rot2 ** 2 + a2 * trans ** 2) * z[:, 2]
+    if noise.slip_probability > 0:
+        slip = rng.random(len(d)) < noise.slip_probability
+        zs = rng.standard_normal((len(d), 2))
+        r2 = r2 + np.where(slip, math.radians(noise.slip_yaw_deg) * zs[:, 0], 0.0)
+        tr = tr + np.where(slip, noise.slip_trans * zs[:, 1], 0.0)
     step = np.stack([tr * np.cos(r1), tr * np.sin(r1), se2.wrap_angle(r1 + r2)], -1)
     for k in range(1, n):
         out[k] = np.asarray(se2.compose(out[k - 1], step[k - 1]))

@@ -81,7 +81,7 @@ def test_synthetic_odometry_is_seeded_and_recorded():
     assert s2.metadata["odometry"]["seed"] == 5 and s2.metadata["odometry"]["alpha3"] == 0.0025
     # The corrected log's odometry (the reference itself) does not drift; the synthetic does.
     assert odometry_drift(seq) < 1e-9 and odometry_drift(s2) > 0.05
-    with pytest.raises(Ogm2PgbmError, match="alpha2 must be a number >= 0"):
+    with pytest.raises(Ogm2PgbmError, match="odometry noise alpha2 must be a finite number >= 0"):
         StepNoise(alpha2=-1.0)
     with pytest.raises(Ogm2PgbmError, match="has no reference poses"):
         with_synthetic_odometry(seq.replace(gt_stamps=np.zeros(0), gt_poses=np.zeros((0, 3))))
@@ -181,8 +181,11 @@ def test_reproduce_log_refuses_bad_options_in_one_line(tmp_path):
 @pytest.mark.skipif(not CARMEN.is_dir(), reason="shared CARMEN logs absent")
 @pytest.mark.parametrize("name", ["intel", "aces"])
 def test_real_logs_are_tracked(name, tmp_path):
+    # With synthesized odometry (the acceptance of the real-log work; ACES's own odometry is
+    # reported in the README).
     run = _reproduce("--log", CARMEN / f"{name}-corrected.log.gz", "--no-figures",
-                     "--methods", "gbl,gmcl,gmcl+gbl", "-o", "out", cwd=tmp_path)
+                     "--odometry", "synthetic", "--methods", "gbl,gmcl,gmcl+gbl", "-o", "out",
+                     cwd=tmp_path)
     assert run.returncode == 0, run.stderr
     res = json.loads((tmp_path / "out" / "log_benchmark.json").read_text())
     for m in ("gbl", "gmcl+gbl"):

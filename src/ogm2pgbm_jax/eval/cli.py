@@ -64,9 +64,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
     """``reproduce --world-seeds K``: GBL pose tracking on K new worlds of every type."""
-    import json
 
-    from .._fileio import write_text_atomic
     from ..maps.io import save_map
     from ..pgbm import ogm_to_pgbm
     from .robustness import METHODS, WORLD_TYPES, figure, markdown, world_seed_benchmark
@@ -121,23 +119,16 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
                                    starts=starts, methods=methods,
                                    global_seeds=args.seeds or 10, progress=log)
     res["building"] = name
-    write_text_atomic(out / "robustness.json", json.dumps(res, indent=1) + "\n")
-    md = f"Building: {name}.\n\n" + markdown(res)
-    write_text_atomic(out / "robustness.md", md)
-    files = ["robustness.md", "robustness.json"]
-    if not args.no_figures:
-        figure(res, out / "robustness.png")
-        files.append("robustness.png")
-    print(md)
+    files = _write_report(out, "robustness", f"Building: {name}.\n\n" + markdown(res), res,
+                          None if args.no_figures else lambda path: figure(res, path))
     print(f"wrote {out}/: {', '.join(files)} in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
 def _cmd_log(args: argparse.Namespace, t0: float) -> int:
     """``reproduce --log LOG``: every method on a real log (:mod:`.logbench`)."""
-    import json
 
-    from .._fileio import check_output_dir, write_text_atomic
+    from .._fileio import check_output_dir
     from ..maps.io import load_map, save_map
     from ..sim.load import load_sequence
     from .logbench import METHOD_NAMES, figure, log_benchmark, markdown, public
@@ -169,16 +160,28 @@ def _cmd_log(args: argparse.Namespace, t0: float) -> int:
     if grid is None:
         save_map(res["_grid"], out / "map.yaml")
         files += ["map.yaml", "map.pgm"]
-    md = markdown(res)
-    write_text_atomic(out / "log_benchmark.md", md)
-    write_text_atomic(out / "log_benchmark.json", json.dumps(public(res), indent=1) + "\n")
-    files += ["log_benchmark.md", "log_benchmark.json"]
-    if not args.no_figures:
-        figure(res, out / "log_benchmark.png")
-        files.append("log_benchmark.png")
-    print(md)
+    files += _write_report(out, "log_benchmark", markdown(res), public(res),
+                           None if args.no_figures else lambda path: figure(res, path))
     print(f"wrote {out}/: {', '.join(files)} in {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def _write_report(out: Path, stem: str, md: str, data: dict[str, Any],
+                  draw: Any = None) -> list[str]:
+    """OUT/STEM.md and .json (atomic), the figure STEM.png when ``draw`` is given; prints
+    the Markdown and returns the file names."""
+    import json
+
+    from .._fileio import write_text_atomic
+
+    write_text_atomic(out / f"{stem}.md", md)
+    write_text_atomic(out / f"{stem}.json", json.dumps(data, indent=1) + "\n")
+    files = [f"{stem}.md", f"{stem}.json"]
+    if draw is not None:
+        draw(out / f"{stem}.png")
+        files.append(f"{stem}.png")
+    print(md)
+    return files
 
 
 def register(subparsers: Any) -> None:

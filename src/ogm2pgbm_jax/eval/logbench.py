@@ -41,6 +41,14 @@ METHOD_NAMES = ("amcl", "gmcl", "gbl", "amcl-global", "gmcl-global", "gmcl+gbl")
 LOG_CONFIGS = {"amcl": "amcl_logs", "gmcl": "gmcl_logs", "gbl": "gbl_logs"}
 
 
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
+def _cell(v: float | None, scale: float = 100.0) -> str:
+    return "-" if v is None else f"{v * scale:.2f}"
+
+
 def _name(method: str, glob: bool) -> str:
     return f"{method}-global" if glob and method in ("amcl", "gmcl") else method
 
@@ -190,14 +198,13 @@ def log_benchmark(sequence: Any, *, grid: Any = None, seeds: int = 10,
     for name in [n for n in METHOD_NAMES if n in methods]:
         rs = [r for r in runs if r["method"] == name]
         ok = [r for r in rs if r["success"]]
-        med = lambda v: float(np.median(v)) if len(v) else None
         summary[name] = {
             "runs": len(rs), "success_rate": len(ok) / len(rs),
-            "trans_rmse_m_median": med([r["trans_rmse_m"] for r in ok]),
-            "trans_rmse_m_median_all": med([r["trans_rmse_m"] for r in rs]),
+            "trans_rmse_m_median": _median([r["trans_rmse_m"] for r in ok]),
+            "trans_rmse_m_median_all": _median([r["trans_rmse_m"] for r in rs]),
             "max_error_m_successful": max((r["max_error_m"] for r in ok), default=None),
             "time_lost_fraction_max": max((r["time_lost_fraction"] for r in ok), default=None),
-            "convergence_time_s_median": med([r["convergence_time_s"] for r in ok]),
+            "convergence_time_s_median": _median([r["convergence_time_s"] for r in ok]),
             "convergence_time_s_max": max((r["convergence_time_s"] for r in ok), default=None),
             "paper_converged": sum(bool(r["paper_converged"]) for r in rs)}
     return {"log": str(sequence.name), "scans": int(sequence.num_scans),
@@ -237,7 +244,7 @@ def markdown(result: dict[str, Any]) -> str:
              "time lost, max (successful) | global: convergence time, median / max "
              "(successful) [s] | converged, paper's rule |",
              "|---|---|---|---|---|---|---|---|---|"]
-    f = lambda v, k=100.0: "-" if v is None else f"{v * k:.2f}"
+    f = _cell
     for name, row in result["summary"].items():
         lines.append(f"| {name.upper()} | {row['runs']} | {100 * row['success_rate']:.0f} % | "
                      f"{f(row['trans_rmse_m_median'])} | {f(row['trans_rmse_m_median_all'])} | "

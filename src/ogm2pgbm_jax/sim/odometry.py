@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import se2
 from ..errors import ParameterError
+from .motion import _positive_fields
 from .sequence import Sequence
 
 #: Stream of the seed sequence drawing the noise, apart from the simulator's streams.
@@ -51,11 +52,7 @@ class StepNoise:
     slip_trans: float = 0.1
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v < 0:
-                raise ParameterError(f"odometry noise {f.name} must be a number >= 0, got {v!r}")
+        _positive_fields(self, "odometry noise", allow_zero=tuple(f.name for f in fields(self)))
         if self.slip_probability > 1:
             raise ParameterError(f"odometry noise slip_probability must lie in [0, 1], got "
                                  f"{self.slip_probability!r}")

@@ -103,8 +103,6 @@ def test_run_gbl_tracks_from_every_perturbed_start(office):
     again = run_gbl(jax.random.key(0), pgbm, seq, num_starts=4, config=CFG, grid=grid)
     assert np.array_equal(again.poses, res.poses)
     # Explicit starts: the same starts given as a list run the same program, bit for bit.
-    starts = perturbed_starts(jax.random.key(0), seq.scan_groundtruth()[0], 4,
-                              (0.3, np.deg2rad(10.0)))
     given = run_gbl(None, pgbm, seq, starts=starts, config=CFG, grid=grid)
     assert np.array_equal(given.poses, res.poses)
 

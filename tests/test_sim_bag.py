@@ -222,3 +222,31 @@ def test_synthetic_robotlaser1_log(tmp_path):
         load_carmen(path)
     assert str(e.value).endswith("r.log:2: ROBOTLASER1 with 4 readings and 0 remissions needs "
                                  "28 fields, found 27") and "\n" not in str(e.value)
+
+
+def test_bag_header_stamps_out_of_order_are_repaired_in_recording_order(tmp_path, monkeypatch):
+    """Two scans whose header stamps were swapped by the driver (recorded in the right
+    order): the scans keep the bag's order, one stamp is interpolated, one warning line."""
+    import ogm2pgbm_jax.sim.bagio as bagio
+
+    seq = make_sequence()
+    ns = bagio.stamps_to_ns(seq, seq.scan_stamps)
+    swap = {int(ns[3]): int(ns[4]), int(ns[4]): int(ns[3])}
+
+    class Swapped(bagio.Messages):
+        def header(self, stamp_ns, frame_id, seq=0):
+            if frame_id == "laser":
+                stamp_ns = swap.get(int(stamp_ns), stamp_ns)
+            return super().header(stamp_ns, frame_id, seq)
+
+    monkeypatch.setattr(bagio, "Messages", Swapped)
+    write_sequence_bag(seq, tmp_path / "s.bag")
+    monkeypatch.undo()
+    with pytest.warns(UserWarning, match="s.bag: repaired while loading: 1 out-of-order scan "
+                                         "stamps interpolated"):
+        back = read_sequence_bag(tmp_path / "s.bag")
+    np.testing.assert_array_equal(back.ranges, seq.ranges)           # the recording order
+    assert back.metadata["source"]["repairs"]["scan"]["out_of_order_stamps"] == 1
+    assert np.all(np.diff(back.scan_stamps) > 0)
+    keep = np.r_[0:3, 5:len(ns)]
+    np.testing.assert_allclose(back.scan_stamps[keep], seq.scan_stamps[keep], atol=1e-9)

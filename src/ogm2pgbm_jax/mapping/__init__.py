@@ -6,7 +6,8 @@ from __future__ import annotations
 from .._lazy import lazy_exports
 
 __getattr__, __dir__ = lazy_exports(__name__, globals(), {
-    ".build": ["DEFAULT_MAX_RANGE", "ScanMap", "endpoint_alignment", "map_from_scans"],
+    ".build": ["ScanMap", "endpoint_alignment", "map_from_scans"],
+    ".defaults": ["DEFAULT_MAX_RANGE"],
     ".kernel": ["beam_counts", "occupancy_from_counts"],
 })
 __all__ = ["DEFAULT_MAX_RANGE", "ScanMap", "beam_counts", "endpoint_alignment", "map_from_scans",

@@ -16,12 +16,9 @@ from .. import se2
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid
 from ..sim.sequence import Sequence, interp_poses, read_tum
+from .defaults import DEFAULT_MAX_RANGE, P_HIT, P_MISS
 from .kernel import beam_counts, occupancy_from_counts
 
-#: Metres a beam without a return is traced free unless told otherwise (and the cap of a
-#: scanner's own maximum range: the Intel log's 81.83 m would trace every no-return beam
-#: across the whole building).
-DEFAULT_MAX_RANGE = 20.0
 POSE_SOURCES = ("log", "odometry")
 
 
@@ -107,8 +104,8 @@ def map_from_scans(
     max_range: float | None = None,
     time_range: tuple[float, float] | None = None,
     max_scans: int | None = None,
-    p_hit: float = 0.8,
-    p_miss: float = 0.45,
+    p_hit: float = P_HIT,
+    p_miss: float = P_MISS,
     occupied_thresh: float = 0.65,
     free_thresh: float = 0.196,
     min_observations: int = 1,

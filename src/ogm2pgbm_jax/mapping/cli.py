@@ -141,7 +141,7 @@ def _cmd_mapping(args: argparse.Namespace) -> int:
 
 def register(subparsers: Any) -> None:
     """Add ``mapping`` to the ``ogm2pgbm-jax`` command."""
-    from .build import DEFAULT_MAX_RANGE
+    from .defaults import DEFAULT_MAX_RANGE, P_HIT, P_MISS
 
     p = subparsers.add_parser(
         "mapping",
@@ -173,10 +173,11 @@ def register(subparsers: Any) -> None:
                    help="metres a beam without a return is traced free; longer readings count "
                         f"as no return (default: the scanner's range, at most "
                         f"{DEFAULT_MAX_RANGE:g} m)")
-    p.add_argument("--p-hit", type=float, default=0.8, metavar="P",
-                   help="probability that a beam's end cell is occupied (default 0.8)")
-    p.add_argument("--p-miss", type=float, default=0.45, metavar="P",
-                   help="probability that a cell a beam passes is occupied (default 0.45)")
+    p.add_argument("--p-hit", type=float, default=P_HIT, metavar="P",
+                   help=f"probability that a beam's end cell is occupied (default {P_HIT:g})")
+    p.add_argument("--p-miss", type=float, default=P_MISS, metavar="P",
+                   help=f"probability that a cell a beam passes is occupied (default "
+                        f"{P_MISS:g})")
     p.add_argument("--preview", default=None, metavar="PNG",
                    help="the preview figure (default: MAP_preview.png beside the map)")
     p.add_argument("--no-preview", action="store_true", help="write no preview")

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ParameterError
+from .defaults import P_HIT, P_MISS
 
 #: Beams per traversal chunk (a chunk's visited cells are held at once: steps x chunk int32).
 CHUNK = 4096
@@ -145,8 +146,8 @@ def logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
-def occupancy_from_counts(hits: np.ndarray, misses: np.ndarray, *, p_hit: float = 0.8,
-                          p_miss: float = 0.45, occupied_thresh: float = 0.65,
+def occupancy_from_counts(hits: np.ndarray, misses: np.ndarray, *, p_hit: float = P_HIT,
+                          p_miss: float = P_MISS, occupied_thresh: float = 0.65,
                           free_thresh: float = 0.196, min_observations: int = 1) -> np.ndarray:
     """ROS occupancy values (int8: 100 / 0 / -1) from hit and miss counts.
 

@@ -8,7 +8,8 @@ hits nothing.  Everything is counted, so the result does not depend on the order
 scans; :func:`occupancy_from_counts` turns the counts into log-odds and an occupancy grid.
 
 The traversal is a :func:`jax.lax.scan` over a fixed number of steps (enough for the longest
-beam) vectorised over a chunk of beams; the visited cells of a chunk are counted by one
+beam of the chunk, rounded up to a power of two; the beams are sorted by length first)
+vectorised over a chunk of beams; the visited cells of a chunk are counted by one
 ``bincount``.  Grid coordinates are measured from the laser's own cell, so float32 keeps
 the steps exact to about 1e-5 cells.
 """
@@ -122,7 +123,11 @@ def beam_counts(laser_poses: np.ndarray, angles: np.ndarray, ranges: np.ndarray,
     per_scan = [np.broadcast_to(a[:, None], r.shape) for a in (ix, iy, u0 - ix, v0 - iy)]
     cols = [a.reshape(-1) for a in (*per_scan, np.cos(heading), np.sin(heading), length, hit)]
     total = cols[0].size
-    steps = max_steps(max_range / resolution)
+    # Short beams first, so that each chunk runs only the steps its longest beam needs (in
+    # powers of two, a handful of compiled programs); the counts do not depend on the order.
+    order = np.argsort(cols[6], kind="stable")
+    cols = [c[order] for c in cols]
+    steps_max = max_steps(max_range / resolution)
     hits = np.zeros(h * w, np.int64)
     misses = np.zeros(h * w, np.int64)
     for start in range(0, total, chunk):
@@ -132,6 +137,8 @@ def beam_counts(laser_poses: np.ndarray, angles: np.ndarray, ranges: np.ndarray,
             part = [np.concatenate([c, np.full(pad, -1 if i == 6 else 0, c.dtype)])
                     for i, c in enumerate(part)]
         ix0, iy0, fu, fv, dx, dy, ln, ht = part
+        need = max_steps(float(ln.max()))
+        steps = min(steps_max, 1 << max(int(math.ceil(math.log2(max(need, 1)))), 5))
         ch, cm = _chunk_counts(np.int32(ix0), np.int32(iy0), np.float32(fu), np.float32(fv),
                                np.float32(dx), np.float32(dy), np.float32(ln),
                                np.asarray(ht, bool), steps=steps, shape=(h, w))

@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
+from ..filters.config import DEFAULT_CONFIGS, DEFAULT_GBL_CONFIGS
+from ..mapping.defaults import DEFAULT_MAX_RANGE
 
 #: A log's odometry that stays this close (m) to its reference poses (after both start at
 #: the same pose) has been corrected with them and cannot serve as odometry.
@@ -37,8 +39,11 @@ RUNS = (("amcl", False), ("gmcl", False), ("gbl", False),
         ("amcl", True), ("gmcl", True), ("gmcl+gbl", True))
 METHOD_NAMES = ("amcl", "gmcl", "gbl", "amcl-global", "gmcl-global", "gmcl+gbl")
 
-#: The packaged settings for real logs, per method.
-LOG_CONFIGS = {"amcl": "amcl_logs", "gmcl": "gmcl_logs", "gbl": "gbl_logs"}
+#: The packaged settings for real logs, per method: what ``localize`` runs for a
+#: differential robot (the logs' robots).
+LOG_CONFIGS = {"amcl": DEFAULT_CONFIGS[("differential", "amcl", False)],
+               "gmcl": DEFAULT_CONFIGS[("differential", "gmcl", False)],
+               "gbl": DEFAULT_GBL_CONFIGS["differential"]}
 
 
 def _median(values: list[float]) -> float | None:
@@ -132,7 +137,7 @@ def log_benchmark(sequence: Any, *, grid: Any = None, seeds: int = 10,
         cap = built.max_range
     else:
         map_note = {"source": "given"}
-        cap = min(float(sequence.lidar.range_max), 20.0)
+        cap = min(float(sequence.lidar.range_max), DEFAULT_MAX_RANGE)
     map_note.update(shape=list(grid.shape), resolution=grid.resolution,
                     origin=list(grid.origin))
     lid = sequence.lidar

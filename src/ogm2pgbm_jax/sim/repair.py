@@ -162,10 +162,9 @@ def clean_ranges(ranges: np.ndarray, range_min: float, range_max: float,
         nan = np.isnan(r)
         nonpos = ~nan & (r <= 0)
         below = ~nan & ~nonpos & (r < range_min)
-        top = range_max if saturation is None else min(range_max, saturation)
-        over = ~nan & np.isfinite(r) & (r > range_max)
+        over = np.isfinite(r) & (r > range_max)
         if saturation is not None:
-            over |= ~nan & np.isfinite(r) & (r >= top)
+            over |= np.isfinite(r) & (r >= saturation)
     bad = nan | nonpos | below | over | (r == -np.inf)
     out = np.where(bad, np.inf, r).astype(np.float32)
     counts = {"nan_ranges": int(nan.sum()), "nonpositive_ranges": int(nonpos.sum()),

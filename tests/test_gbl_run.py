@@ -258,3 +258,42 @@ def test_a_confident_but_wrong_hand_off_is_corrected_by_the_global_check(office)
         out[check] = (e[0, :20], yaw[0, :20])
     assert out[0.0][1].min() > 1.0                                   # trusted: the wrong way
     assert out[1.5][0].max() < 0.3 and out[1.5][1].max() < 0.1       # checked: the truth
+
+
+def test_gmcl_offers_after_the_hand_off_undo_a_wrong_hand_off_and_not_a_right_one(office):
+    # A GMCL that is sure of a pose turned by 90 degrees for the first 8 s and of the truth
+    # afterwards, handed off at once and trusted (no hand-off check, no relocalization):
+    # without offers the GBL keeps the wrong pose to the end; with them GMCL's true pose is
+    # tracked beside it and wins.  Swapped (right first, wrong later), the right track stays.
+    import types
+
+    from ogm2pgbm_jax.filters.runner import sequence_arrays
+
+    grid, pgbm, seq = office
+    arr = sequence_arrays(seq)
+    gt = np.asarray(arr.ground_truth)
+    stamps = np.asarray(arr.stamps) - float(arr.stamps[0])
+    wrong = gt + np.array([0.0, 0.0, np.pi / 2])
+    late = (stamps >= 8.0)[:, None]
+    cov = np.tile(np.eye(3) * 1e-3, (1, len(gt), 1, 1))
+    wrong_first = types.SimpleNamespace(poses=np.where(late, gt, wrong)[None], covariances=cov)
+    right_first = types.SimpleNamespace(poses=np.where(late, wrong, gt)[None], covariances=cov)
+    base = dataclasses.replace(CFG, handoff_check=0.0, relocalize=False)
+    end = stamps >= 20.0
+    out = {}
+    for name, fake in (("wrong first", wrong_first), ("right first", right_first)):
+        for check in (0.0, 1.3):
+            res = run_gmcl_gbl(jax.random.key(0), pgbm, grid, seq, num_seeds=1,
+                               config=dataclasses.replace(base, offer_check=check),
+                               gmcl_result=fake)
+            e, yaw = errors(res)
+            out[name, check] = (e[0, end].max(), yaw[0, end].max(),
+                                int(res.info.relocalized[0].sum()))
+    assert out["wrong first", 0.0][1] > 1.0                      # trusted: wrong to the end
+    assert out["wrong first", 1.3][0] < 0.15 and out["wrong first", 1.3][1] < 0.05
+    # Counted as relocalizations (here two: the wrong track runs away from GMCL's equally
+    # wrong pose, which is offered and wins first, before the true one does).
+    assert out["wrong first", 1.3][2] >= 1 and out["wrong first", 0.0][2] == 0
+    for check in (0.0, 1.3):                                     # a wrong offer loses
+        assert out["right first", check][0] < 0.15 and out["right first", check][1] < 0.05
+        assert out["right first", check][2] == 0

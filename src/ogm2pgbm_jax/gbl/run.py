@@ -343,6 +343,11 @@ def run_gmcl_gbl(key: jax.Array, pgbm: Any, grid: Any, sequence: Any, *, num_see
     correlative search of the first node), and tracks from then on.  Before that node the
     output poses and covariances are GMCL's (``info.tracking`` False).  A seed whose GMCL
     never gets that certain keeps GMCL's output throughout (``handoff_index == -1``).
+    After the hand-off GMCL's result is still used: at every node where it is that certain
+    at another place than the GBL, its pose is offered to the GBL as a candidate, tracked
+    side by side and taken when it explains the next ``verify_nodes`` nodes
+    ``config.offer_check`` times better (so a look-alike hand-off is undone once GMCL finds
+    the truth; counted in ``relocalizations``).
 
     Args:
         gmcl: a :class:`~ogm2pgbm_jax.filters.Filter` (default :func:`default_gmcl`).
@@ -396,10 +401,17 @@ def run_gmcl_gbl(key: jax.Array, pgbm: Any, grid: Any, sequence: Any, *, num_see
     track = _tracker(pgbm, cfg, mode, grid)
     npts, nvalid, nodom, active = _node_inputs(pts, valid, seq.odom, sched)
     m = npts.shape[0]
+    extra = {}
+    if cfg.offer_check > 0 and cfg.verify_nodes > 0:
+        # GMCL keeps running after the hand-off: where it is confident, its pose is offered
+        # to the GBL as a candidate (verified side by side, GBLConfig.offer_check).
+        offered = ok[:, sched] & (np.arange(n_nodes)[None] > hn[:, None])
+        extra = dict(offer=jnp.asarray(_pad_nodes(g.poses[:, sched], m), jnp.float32),
+                     offered=jnp.asarray(_pad_nodes(offered, m, False)))
     out = track(jnp.asarray(override[:, 0], jnp.float32), npts, nvalid, nodom,
                 jnp.asarray(_pad_nodes(override, m), jnp.float32),
                 jnp.asarray(_pad_nodes(hold, m, False)), jnp.asarray(_pad_nodes(wide, m, False)),
-                active=active)
+                active=active, **extra)
     est, cov, binfo = _trim(jax.block_until_ready(out), n_nodes)
     idx, poses, covs = _expand(seq, sched, est, cov)
     start_scan = np.where(hn < n_nodes, sched[np.minimum(hn, n_nodes - 1)], t)   # (S,)

@@ -158,6 +158,13 @@ class GBLConfig:
     # A relocalization candidate also needs the tracked pose to fail (score below
     # ``fail_ratio`` x typical) at this share of the verification nodes.
     verify_fail: float = 0.5
+    # gmcl+gbl: after the hand-off, a node where GMCL (still running) is confident at another
+    # place (``reloc_same_*``) offers its pose as a candidate, verified like a relocalization
+    # but without the failure requirement: it replaces the tracked pose when its mean score
+    # over ``verify_nodes`` nodes is this many times the tracked pose's (a look-alike
+    # hand-off that the GBL cannot see is wrong is undone once GMCL has found the truth;
+    # 0: no offers).
+    offer_check: float = 1.3
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -174,6 +181,12 @@ class GBLConfig:
                      "csm_xy_step", "csm_yaw_step_deg"):
             if not getattr(self, name) > 0:
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("verify_check", "init_check", "verify_fail", "offer_check",
+                     "handoff_check", "reloc_check"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0:
+                raise ParameterError(f"{name} must be a number >= 0, got {v!r}")
 
 
 def probability_field(pgbm: Any, blur_cells: float = 1.0, unknown: float = 0.1) -> Field:
@@ -722,7 +735,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
 
     def real_step(carry, inp):
         states, hyp, shared = carry
-        pts, valid, odom, over, hold, wide = inp
+        pts, valid, odom, over, hold, wide, offer, offered = inp
         inp = (pts, valid, odom)
         wpts, wv, wo, last_odom = shared
         new_shared = (jnp.concatenate([wpts[1:], pts[None]]),
@@ -749,7 +762,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
-        cand, on, age, csum, msum, mfail, need, is_reloc = hyp
+        cand, on, age, csum, msum, mfail, need, is_reloc, is_offer = hyp
         if cfg.verify_nodes > 0:
             # The candidates tracked side by side: the same node, their own windows.
             def verify(args):
@@ -781,15 +794,35 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             sc = jnp.where(win, c_sc, sc)
             cost = jnp.where(win, c_cost, cost)
             its = jnp.where(win, c_its, its)
-            reloc = win & is_reloc
+            reloc = win & (is_reloc | is_offer)
+            is_offer = is_offer & on
         hyp = (cand, on, age, csum, msum, mfail, need, is_reloc)
+        if offer is not None and cfg.verify_nodes > 0 and cfg.offer_check > 0:
+            # A pose offered from outside (GMCL after the hand-off) at another place starts a
+            # candidate where none is under way (see ``GBLConfig.offer_check``).
+            d = se2.between(est, offer)
+            other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
+            take = offered & ~on & other
+            osc = jax.vmap(lambda q: parts.score(field, q, pts, valid))(offer)
+            new_c = (jax.vmap(lambda q: jnp.tile(q, (K, 1)))(offer),
+                     jnp.zeros_like(cand[1]).at[:, -1].set(True), offer,
+                     jnp.broadcast_to(prior_sigma, offer.shape), offer, osc,
+                     jnp.zeros_like(cand[6]))
+            cand = select(take, new_c, cand)
+            z = jnp.zeros_like(csum)
+            hyp = (cand, on | take, jnp.where(take, 0, age), jnp.where(take, z, csum),
+                   jnp.where(take, z, msum), jnp.where(take, 0, mfail),
+                   jnp.where(take, jnp.float32(cfg.offer_check), need), is_reloc & ~take,
+                   is_offer | take)
+        else:
+            hyp = hyp + (is_offer,)
         if cfg.relocalize:
             # A lost start (with no candidate under way) searches the whole map.
             lost = (states[6] >= cfg.fail_nodes) & ~on
 
             def reset(args):
                 states, est, sc, hyp, _ = args
-                cand, on, age, csum, msum, mfail, need, is_reloc = hyp
+                cand, on, age, csum, msum, mfail, need, is_reloc, is_offer = hyp
                 pose, sg = parts.window_search(*ring)
                 st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
                 sc2 = parts.score(field, pose, pts, valid)
@@ -812,7 +845,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
                     hyp = (cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
                            jnp.where(accept, z, msum), jnp.where(accept, 0, mfail),
                            jnp.where(accept, jnp.float32(cfg.verify_check), need),
-                           is_reloc | accept)
+                           is_reloc | accept, is_offer & ~accept)
                     return states, est, sc, hyp, jnp.zeros_like(accept)
                 states = tuple(pick(accept, a, b) for a, b in zip(states, new_st))
                 return states, pick(accept, est, pose), jnp.where(accept, sc2, sc), hyp, accept
@@ -824,11 +857,13 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
 
     @jax.jit
     def track(init_poses, points, valid, odom, override=None, hold=None, wide=None,
-              active=None):
+              active=None, offer=None, offered=None):
         """``override`` (S, N, 3), ``hold`` (S, N), ``wide`` (S, N) (all or none): where
         ``hold``, the start restarts at that node from ``override`` (after the wide search
         where ``wide``), as in the GMCL hand-off.  ``active`` (N,) bool: False marks padding
-        nodes (at the end), which leave the state alone (their outputs are zeros)."""
+        nodes (at the end), which leave the state alone (their outputs are zeros).
+        ``offer`` (S, N, 3) with ``offered`` (S, N) bool: poses offered as candidates at
+        those nodes (``GBLConfig.offer_check``)."""
         s = init_poses.shape[0]
         p = points.shape[1]
         init_poses = jnp.asarray(init_poses, jnp.float32)
@@ -852,18 +887,21 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         shared = (jnp.zeros((K, p, 2), jnp.float32), jnp.zeros((K, p), bool),
                   jnp.tile(odom[0], (K, 1)), odom[0])
         act = None if active is None else jnp.asarray(active, bool)
+        sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
         if override is None:
-            xs = (points, valid, odom, None, None, None, act)
+            xs = (points, valid, odom, None, None, None)
         else:
-            sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
-            xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide),
-                  act)
+            xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide))
+        if offer is None:
+            xs = xs + (None, None, act)
+        else:
+            xs = xs + (sw0(offer).astype(jnp.float32), sw0(offered), act)
         # Candidates (see ``verify``): states, under way, nodes verified, candidate and
         # tracked score sums, failures of the tracked pose, the ratio to win, relocalization
-        # (not the start's competition).
+        # (not the start's competition), offered from outside.
         z = jnp.zeros(s, jnp.float32)
         hyp = (cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
-               jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool))
+               jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool), jnp.zeros(s, bool))
         _, (est, cov, info) = jax.lax.scan(step, (states, hyp, shared), xs)
         sw = lambda a: jnp.swapaxes(a, 0, 1)
         return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)

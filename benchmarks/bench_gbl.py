@@ -34,7 +34,7 @@ from _harness import header
 
 import ogm2pgbm_jax as og
 from ogm2pgbm_jax import se2
-from ogm2pgbm_jax.align.field import sample
+from ogm2pgbm_jax.maps.field import sample
 from ogm2pgbm_jax.gbl import (
     GBLConfig,
     levenberg_marquardt,

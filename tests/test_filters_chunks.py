@@ -11,7 +11,7 @@ import ogm2pgbm_jax as og
 from ogm2pgbm_jax.eval.distributed import run_filter_seeds
 from ogm2pgbm_jax.filters import _random, amcl, gmcl, sequence_arrays
 from ogm2pgbm_jax.filters.pf import CHUNK
-from ogm2pgbm_jax.filters.runner import SequenceArrays
+from ogm2pgbm_jax.localize import SequenceArrays
 from ogm2pgbm_jax.filters.synthetic import synthetic_sequence
 
 LIDAR = og.LidarSpec.from_fov(181, 270.0, 10.0, range_min=0.06)

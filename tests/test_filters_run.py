@@ -10,7 +10,8 @@ import pytest
 import ogm2pgbm_jax as og
 from ogm2pgbm_jax.errors import MapError, ParameterError
 from ogm2pgbm_jax.filters import amcl, run_filter, run_filter_arrays, sequence_arrays
-from ogm2pgbm_jax.filters.runner import SequenceArrays, trace_count
+from ogm2pgbm_jax.filters.runner import trace_count
+from ogm2pgbm_jax.localize import SequenceArrays
 from ogm2pgbm_jax.filters.synthetic import route_poses, synthetic_sequence
 
 LIDAR = og.LidarSpec.from_fov(181, 270.0, 10.0, range_min=0.06)

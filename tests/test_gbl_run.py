@@ -240,7 +240,7 @@ def test_a_confident_but_wrong_hand_off_is_corrected_by_the_global_check(office)
     # the hand-off check the GBL starts where the scan fits the map, without it the wrong way.
     import types
 
-    from ogm2pgbm_jax.filters.runner import sequence_arrays
+    from ogm2pgbm_jax.localize import sequence_arrays
 
     grid, pgbm, seq = office
     gt = np.asarray(sequence_arrays(seq).ground_truth)

@@ -227,7 +227,7 @@ def test_a_config_against_the_robot_gets_one_warning_line(seqs, tmp_path, capsys
 
 
 def test_seeds_counts_the_runs_of_every_method():
-    from ogm2pgbm_jax.filters.cli import resolve_runs
+    from ogm2pgbm_jax.cli.localize import resolve_runs
 
     assert resolve_runs("gbl", None, None) == 30
     assert resolve_runs("gbl", 7, None) == 7
@@ -389,7 +389,7 @@ def test_trajectory_figure_has_one_legend_for_all_panels(tmp_path):
     from ogm2pgbm_jax.eval import report
 
     grid = og.builtin_map()
-    from ogm2pgbm_jax.filters.runner import sequence_arrays
+    from ogm2pgbm_jax.localize import sequence_arrays
 
     s = synthetic_sequence(grid, LIDAR, rate=5.0, seed=1, duration=4.0)
     seqs = {"1-1": s, "2-1": s}

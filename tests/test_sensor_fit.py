@@ -12,7 +12,7 @@ import pytest
 
 import ogm2pgbm_jax as og
 from ogm2pgbm_jax import se2
-from ogm2pgbm_jax.align.field import surface_distance_target
+from ogm2pgbm_jax.maps.field import surface_distance_target
 from ogm2pgbm_jax.align.sensor import SensorModel, fit_sensor_model, sequence_log_likelihood
 from ogm2pgbm_jax.errors import ParameterError
 from ogm2pgbm_jax.sensors.lidar import LidarSpec

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-__version__ = "0.1.0"  # first: submodules read it while the package initialises
+from ._version import __version__
 
 from ._lazy import lazy_exports
 from .errors import MapError, Ogm2PgbmError, ParameterError
 
-_SUBPACKAGES = ("align", "bim", "configfiles", "eval", "filters", "gbl", "mapping", "maps", "pgbm",
-                "se2", "sensors", "sim")
+_SUBPACKAGES = ("align", "bim", "configfiles", "eval", "filters", "gbl", "localize", "mapping",
+                "maps", "optim", "pgbm", "se2", "sensors", "sim")
 __getattr__, __dir__ = lazy_exports(__name__, globals(), {
     ".maps": ["OccupancyGrid", "builtin_map", "distance_field", "grid_to_world", "load_map",
               "save_map", "world_to_grid"],
@@ -32,8 +32,8 @@ __all__ = sorted({"__version__", "MapError", "Ogm2PgbmError", "ParameterError",
                  - {"TYPE_CHECKING", "annotations", "lazy_exports"})
 
 if TYPE_CHECKING:  # what the names are, for type checkers and editors
-    from . import (align, bim, configfiles, eval, filters, gbl, mapping, maps, pgbm, se2, sensors,
-                   sim)
+    from . import (align, bim, configfiles, eval, filters, gbl, localize, mapping, maps, optim,
+                   pgbm, se2, sensors, sim)
     from .bim import LIDAR_HEIGHT, IfcMaps, StoreyMap, ifc_to_maps, synthetic_office
     from .configfiles import config_path, list_configs
     from .filters import amcl, gmcl, run_filter

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .maps.grid import _xp
+from ._arrays import array_module as _xp
 
 
 def wrap_angle(a: Any) -> Any:

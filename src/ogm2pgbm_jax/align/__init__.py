@@ -18,7 +18,7 @@ from .core import (
     start_grid,
     transform,
 )
-from .field import Field, distance_target, occupancy_target, sample, surface_distance_target
+from ..maps.field import Field, distance_target, occupancy_target, sample, surface_distance_target
 from .sensor import SensorFit, SensorModel, fit_sensor_model, sequence_log_likelihood
 
 __all__ = [

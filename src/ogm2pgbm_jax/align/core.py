@@ -3,7 +3,7 @@
 The loss of a transform ``T = (x, y, yaw, log s)`` of source points ``p_i`` (metres, source
 frame) is the weighted mean of a robust function of the target field at the transformed
 points: ``L(T) = sum_i w_i rho(f(s R p_i + t)) / sum_i w_i`` with ``f`` the bilinearly
-interpolated distance field of the target map (:mod:`~ogm2pgbm_jax.align.field`).  Everything
+interpolated distance field of the target map (:mod:`~ogm2pgbm_jax.maps.field`).  Everything
 is JAX, so ``L`` is differentiable with respect to the transform, the points and the target's
 origin and resolution.
 
@@ -31,9 +31,9 @@ import numpy as np
 from .. import se2
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid, grid_to_world
-from ..gbl.lm import levenberg_marquardt
-from ..robust import ROBUST, robust_cost
-from .field import Field, distance_target, sample
+from ..optim.lm import levenberg_marquardt
+from ..optim.robust import ROBUST, robust_cost
+from ..maps.field import Field, distance_target, sample
 
 LOSSES = ROBUST
 
@@ -102,7 +102,7 @@ def _first_order(optimizer: Any, steps: int, loss: str, with_scale: bool) -> Cal
 @functools.partial(jax.jit, static_argnames=("loss", "with_scale", "iterations"))
 def _lm(params0, points, weights, field, c, loss, with_scale, iterations):
     """Levenberg-Marquardt refinement of one transform with the graph-based localizer's
-    solver (:func:`~ogm2pgbm_jax.gbl.lm.levenberg_marquardt`) on per-point residuals
+    solver (:func:`~ogm2pgbm_jax.optim.lm.levenberg_marquardt`) on per-point residuals
     ``sqrt(w_i / mean w) * f(T p_i)`` (exactly the alignment loss for equal weights; the scale
     stays fixed unless ``with_scale``)."""
     sw = jnp.sqrt(weights / jnp.maximum(jnp.mean(weights), 1e-12))

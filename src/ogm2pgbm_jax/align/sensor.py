@@ -2,7 +2,7 @@
 
 For a beam of range ``r`` cast from the sensor pose ``pose (+) mount``, the endpoint's
 distance ``d`` to the nearest wall surface of the map (the absolute value of the bilinear
-signed surface distance, :func:`~ogm2pgbm_jax.align.field.surface_distance_target`, clamped at
+signed surface distance, :func:`~ogm2pgbm_jax.maps.field.surface_distance_target`, clamped at
 ``max_dist``) is modelled as a mixture of a half-normal "hit" part and a uniform "random"
 part, as in AMCL's likelihood field, but normalised so that maximum likelihood is well posed:
 
@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid
-from .field import Field, sample, surface_distance_target
+from ..maps.field import Field, sample, surface_distance_target
 
 
 class SensorModel(NamedTuple):

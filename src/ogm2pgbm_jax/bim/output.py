@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from .._fileio import atomic_write, write_text_atomic
 from ..errors import ParameterError
 from ..maps.grid import FREE, OCCUPIED, OccupancyGrid

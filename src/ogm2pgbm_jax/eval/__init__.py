@@ -4,7 +4,7 @@
 from .._lazy import lazy_exports
 
 __getattr__, __dir__ = lazy_exports(__name__, globals(), {
-    ".metrics": ["align_poses", "ape", "ape_errors", "associate", "convergence",
+    "..localize.metrics": ["align_poses", "ape", "ape_errors", "associate", "convergence",
                  "distance_pairs", "localization_metrics", "paper_convergence", "rmse", "rpe",
                  "stats", "summary", "umeyama_se2"],
 })

@@ -117,7 +117,7 @@ def run_filter_seeds(key: jax.Array, filter: Any, grid: Any, sequence: Any, seed
         :class:`~ogm2pgbm_jax.filters.RunResult` with one row per entry of ``seeds``.
     """
     from ..filters.pf import Filter
-    from ..filters.runner import RunResult, sequence_arrays
+    from ..localize import RunResult, sequence_arrays
 
     t0 = time.perf_counter()
     if not isinstance(filter, Filter):

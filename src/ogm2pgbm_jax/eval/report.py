@@ -357,7 +357,7 @@ def trajectories(cells: list[dict[str, Any]], seqs: dict[str, Any], grid: Any,
                  path: Path) -> list[str]:
     """Ground truth (on top) and seed 0 of every method over the map, per sequence, with one
     legend for all panels; returns the legend's labels."""
-    from ..filters.runner import sequence_arrays
+    from ..localize.sequence import sequence_arrays
     from ..maps.grid import grid_to_world
 
     plt = _plt()

@@ -36,7 +36,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from .._fileio import check_output_dir as check_dir
 from .._provenance import git_revision, revision
 from ..configfiles import read_config
@@ -199,7 +199,7 @@ def _digest_file(path: Path) -> str:
 
 def sequence_digest(seq: Any) -> str:
     """Hash of what a localizer sees of a sequence (scans, odometry, ground truth, lidar)."""
-    from ..filters.runner import sequence_arrays
+    from ..localize.sequence import sequence_arrays
 
     a = sequence_arrays(seq)
     h = hashlib.sha256()
@@ -444,7 +444,7 @@ class Runner:
         GMCL+GBL hands off from the cell ``gmcl / global`` of the same sequence (read from
         the cache, or computed and cached now), so GMCL runs once for both rows.
         """
-        from ..filters.runner import RunResult, sequence_arrays
+        from ..localize import RunResult, sequence_arrays
 
         arrays = sequence_arrays(seq)
         num_poses = arrays.stamps.shape[0]
@@ -624,7 +624,7 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
 
     from .._fileio import write_text_atomic
     from . import report
-    from .metrics import ape_errors, convergence, localization_metrics
+    from ..localize.metrics import ape_errors, convergence, localization_metrics
 
     t_start = time.perf_counter()
     out = Path(out)
@@ -682,7 +682,7 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
             bar.note(f"{LABELS[m]} {mode} {s}")
             seq = seqs[s]
             jr = runner.run(m, mode, s, seq, digests[s])
-            from ..filters.runner import sequence_arrays
+            from ..localize.sequence import sequence_arrays
 
             arr = sequence_arrays(seq)
             met = localization_metrics(arr.stamps, jr.poses, arr.ground_truth, cfg.threshold,

@@ -29,7 +29,8 @@ __getattr__, __dir__ = lazy_exports(__name__, globals(), {
     ".pf": ["Filter", "FilterKernel", "FilterMap", "FilterState", "Info", "amcl", "gmcl",
             "make_filter"],
     ".resampling": ["RESAMPLERS", "multinomial", "residual", "stratified", "systematic"],
-    ".runner": ["RunResult", "run_filter", "run_filter_arrays", "sequence_arrays"],
+    ".runner": ["run_filter", "run_filter_arrays"],
+    "..localize": ["RunResult", "sequence_arrays"],
     ".sensor": ["LASER_MODELS"],
 })
 

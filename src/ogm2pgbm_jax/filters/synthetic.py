@@ -166,7 +166,7 @@ def kidnapped_sequence(sequence: Any, t_kidnap: float, distance: float = 5.0):
         ``(sequence_arrays, k, jump_m)``: the new sequence, the index of the first scan
         after the kidnapping and the distance jumped.
     """
-    from .runner import SequenceArrays, sequence_arrays
+    from ..localize.sequence import SequenceArrays, sequence_arrays
 
     arr = sequence_arrays(sequence)
     if arr.ground_truth is None:

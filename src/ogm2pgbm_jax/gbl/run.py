@@ -113,7 +113,7 @@ def _tracker(pgbm: Any, cfg: GBLConfig, mode: str, grid: Any):
     if hit is not None and hit[0] is pgbm:
         return hit[1]
     if mode == "distance":
-        from ..align import distance_target
+        from ..maps.field import distance_target
 
         if grid is None:
             raise ParameterError("config mode 'distance' needs the occupancy grid (grid=...)")
@@ -186,7 +186,7 @@ def _config(config: Any) -> GBLConfig:
 
 
 def _prepare(pgbm: Any, sequence: Any, cfg: GBLConfig, grid: Any, convert_lidar: bool):
-    from ..filters.runner import sequence_arrays
+    from ..localize.sequence import sequence_arrays
 
     if not hasattr(pgbm, "submaps") or not hasattr(pgbm, "lidar"):
         raise ParameterError(f"expected a PoseGraphMap (og.ogm_to_pgbm / og.load_pgbm), got "
@@ -282,7 +282,7 @@ def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
         nodes; zeros with ``config.covariance=False``), ``info`` a :class:`GBLRunInfo`,
         ``global_localization=False``.
     """
-    from ..filters.runner import RunResult
+    from ..localize.result import RunResult
 
     t0 = time.perf_counter()
     cfg = _config(config)
@@ -361,7 +361,7 @@ def run_gmcl_gbl(key: jax.Array, pgbm: Any, grid: Any, sequence: Any, *, num_see
         ``global_localization=True``.
     """
     from ..filters import Filter, run_filter
-    from ..filters.runner import RunResult
+    from ..localize.result import RunResult
 
     t0 = time.perf_counter()
     if not (isinstance(handoff_cov, (int, float)) and math.isfinite(handoff_cov)

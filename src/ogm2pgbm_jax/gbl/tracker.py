@@ -5,7 +5,7 @@ odometry increment since that node).  When the motion filter fires, the scan bec
 **node**: the prediction is refined by a correlative scan matcher (an exhaustive batched
 search over a small x, y, yaw window on a max-filtered copy of the map, like Cartographer's
 real-time matcher), the node enters the window of the last ``window`` nodes, and
-Levenberg-Marquardt (:func:`~ogm2pgbm_jax.gbl.lm.levenberg_marquardt`) solves the window:
+Levenberg-Marquardt (:func:`~ogm2pgbm_jax.optim.lm.levenberg_marquardt`) solves the window:
 
 * **scan factors**: each node's points, moved by its pose, against the prior map; residual
   ``(1 - p) / sigma_p`` with ``p`` the bilinearly interpolated, lightly blurred probability of
@@ -65,10 +65,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import se2
-from ..align.field import Field, sample
+from ..maps.field import Field, sample
 from ..configfiles import read_config
 from ..errors import ParameterError
-from .lm import levenberg_marquardt
+from ..optim.lm import levenberg_marquardt
 
 
 @dataclass(frozen=True)

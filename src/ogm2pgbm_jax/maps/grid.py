@@ -22,21 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from .._arrays import array_module as _xp
 from ..errors import MapError
 
 FREE = 0
 OCCUPIED = 100
 UNKNOWN = -1
-
-
-def _xp(*arrays: Any):
-    """numpy for host arrays, jax.numpy as soon as one input is a JAX array or tracer."""
-    for a in arrays:
-        if type(a).__module__.startswith("jax"):
-            import jax.numpy as jnp
-
-            return jnp
-    return np
 
 
 def world_to_grid(

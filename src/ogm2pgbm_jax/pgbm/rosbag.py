@@ -256,7 +256,7 @@ def resolve_format(path: Path, fmt: str | None) -> str:
     return fmt
 
 
-def _check_target(path: Path, fmt: str) -> None:
+def check_bag_target(path: Path, fmt: str) -> None:
     """Refuse to replace anything but a previous bag of the same kind."""
     if not os.path.lexists(path):
         return
@@ -427,7 +427,7 @@ def write_bag(
             f"{pgbm.node_trajectory[b]}) at {float(pgbm.node_stamps[b])!r} s does not come after "
             f"node {a} (trajectory {pgbm.node_trajectory[a]}) at {float(pgbm.node_stamps[a])!r} s"
         )
-    _check_target(path, fmt)
+    check_bag_target(path, fmt)
 
     return write_bag_atomically(
         path, fmt, lambda writer: _write_messages(writer, fmt, pgbm, idx, stamps,

@@ -43,7 +43,7 @@ from ..errors import ParameterError
 from ..pgbm.rosbag import (
     BagSink,
     Messages,
-    _check_target,
+    check_bag_target,
     resolve_format,
     write_bag_atomically,
 )
@@ -119,7 +119,7 @@ def write_sequence_bag(
         raise ParameterError(f"frame ids must differ, got {frames}")
     if seq.num_scans == 0:
         raise ParameterError(f"sequence {seq.name!r} has no scans: nothing to record")
-    _check_target(path, fmt)
+    check_bag_target(path, fmt)
 
     return write_bag_atomically(path, fmt, lambda w: _write(w, fmt, seq, topics, frames))
 

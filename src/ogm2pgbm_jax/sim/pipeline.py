@@ -32,7 +32,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import __version__, se2
+from .. import se2
+from .._version import __version__
 from ..configfiles import read_config
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid

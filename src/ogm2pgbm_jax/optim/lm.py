@@ -1,7 +1,7 @@
 """Levenberg-Marquardt for small dense robust least-squares problems, in JAX.
 
 Minimises ``sum_i rho(r_i(x))`` for a residual function ``r(x, *args) -> (M,)`` of a parameter
-vector ``x (N,)`` with a robust ``rho`` (``l2``, ``huber``, ``cauchy``, ``geman_mcclure``; scale ``c``; see :mod:`ogm2pgbm_jax.robust`) by
+vector ``x (N,)`` with a robust ``rho`` (``l2``, ``huber``, ``cauchy``, ``geman_mcclure``; scale ``c``; see :mod:`ogm2pgbm_jax.optim.robust`) by
 iteratively reweighted Gauss-Newton with Levenberg-Marquardt damping:
 
     (J^T W J + lambda diag(J^T W J)) dx = -J^T W r,   W = diag(rho'(r) / r),
@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..robust import ROBUST, robust_cost, robust_weight
+from .robust import ROBUST, robust_cost, robust_weight
 
 
 class LMInfo(NamedTuple):

@@ -48,7 +48,7 @@ def _load_bim(path: Path | None):
 
 
 def _config(args: argparse.Namespace):
-    from .pipeline import SimConfig
+    from ..sim.pipeline import SimConfig
 
     base = SimConfig.from_yaml(args.config).to_dict() if args.config else {}
     for key, value in (("world", args.world), ("num_agents", args.agents),
@@ -73,8 +73,8 @@ def _summary_line(s: dict[str, Any]) -> str:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .bagio import write_sequence_bag
-    from .pipeline import run_suite, save_simulation, simulate, summarize
+    from ..sim.bagio import write_sequence_bag
+    from ..sim.pipeline import run_suite, save_simulation, simulate, summarize
 
     t_start = time.perf_counter()
     cfg = _config(args)   # validates world, duration, seed ... before any work
@@ -93,7 +93,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             close()
             print(_summary_line(s), flush=True)
             if bag_kind:
-                from .sequence import load_sequence_dir
+                from ..sim.sequence import load_sequence_dir
 
                 seq_dir = out / s["name"]
                 target = seq_dir / ("sequence.bag" if bag_kind == "ros1" else "sequence.mcap")
@@ -128,7 +128,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sequence_info(args: argparse.Namespace) -> int:
-    from . import load_sequence
+    from ..sim import load_sequence
 
     seq = load_sequence(args.path, **_reader_options(args, args.path))
     lid = seq.lidar
@@ -144,7 +144,7 @@ def _cmd_sequence_info(args: argparse.Namespace) -> int:
         if key in seq.metadata:
             print(f"{key:<11} {seq.metadata[key]}")
     if isinstance(source, dict):
-        from .repair import describe_repairs
+        from ..sim.repair import describe_repairs
 
         brief = {k: v for k, v in source.items() if k not in ("repairs", "skipped_messages")}
         print(f"source      {brief}")
@@ -171,9 +171,9 @@ def _reader_options(args: argparse.Namespace, path: str) -> dict[str, Any]:
 
 
 def _cmd_sequence_convert(args: argparse.Namespace) -> int:
-    from . import load_sequence
-    from .bagio import write_sequence_bag
-    from .sequence import save_sequence
+    from ..sim import load_sequence
+    from ..sim.bagio import write_sequence_bag
+    from ..sim.sequence import save_sequence
 
     seq = load_sequence(args.input, **_reader_options(args, args.input))
     out = Path(args.output)

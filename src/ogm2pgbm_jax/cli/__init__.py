@@ -16,8 +16,9 @@ from pathlib import Path
 from typing import Any
 
 
-from . import __version__
-from .errors import Ogm2PgbmError, ParameterError
+from .._version import __version__
+from ..errors import Ogm2PgbmError, ParameterError
+from . import bim as _bim, evaluate as _evaluate, localize as _localize, mapping as _mapping, sim as _sim
 
 
 # --------------------------------------------------------------------------------------
@@ -31,7 +32,7 @@ def map_info(grid) -> dict[str, Any]:
     """
     import numpy as np
 
-    from .maps.grid import grid_to_world
+    from ..maps.grid import grid_to_world
 
     data = grid.data
     free = data == 0
@@ -72,7 +73,7 @@ def map_info(grid) -> dict[str, Any]:
 
 
 def _cmd_map_info(args: argparse.Namespace) -> int:
-    from .maps.io import load_map
+    from ..maps.io import load_map
 
     info = map_info(load_map(args.map))
     info["map"] = str(args.map)
@@ -133,9 +134,9 @@ def run_demo(
 
     import jax
 
-    from . import sensors
-    from .maps import builtin_map, distance_field, load_map, save_map
-    from ._fileio import atomic_write, check_output_dir, write_text_atomic
+    from .. import sensors
+    from ..maps import builtin_map, distance_field, load_map, save_map
+    from .._fileio import atomic_write, check_output_dir, write_text_atomic
 
     if num_poses < 1 or num_beams < 1:
         raise ParameterError("--poses and --beams must be at least 1")
@@ -150,7 +151,7 @@ def run_demo(
         name = str(map_path)
     else:
         # The tool's default building: the synthetic split-level office, IFC -> OGM.
-        from .bim import ifc_to_maps, synthetic_office
+        from ..bim import ifc_to_maps, synthetic_office
 
         ifc = synthetic_office(out_dir / "synthetic_office.ifc")
         maps = ifc_to_maps(ifc, merge=True)
@@ -221,8 +222,8 @@ def _preview(grid, poses, angles, ranges, max_range, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ._fileio import atomic_write
-    from .maps.grid import grid_to_world
+    from .._fileio import atomic_write
+    from ..maps.grid import grid_to_world
 
     img = np.full(grid.shape, 0.5)
     img[grid.free] = 1.0
@@ -295,11 +296,11 @@ def run_ogm2pgbm(
     """MAP.yaml -> .pgbm (+ .pbstream, ROS bag, preview); returns the summary."""
     import numpy as np
 
-    from .maps import builtin_map, load_map
-    from .pgbm.builder import PgbmConfig, ogm_to_pgbm
-    from .pgbm.io import save_pgbm
-    from .progress import Progress
-    from .sensors.lidar import LidarSpec
+    from ..maps import builtin_map, load_map
+    from ..pgbm.builder import PgbmConfig, ogm_to_pgbm
+    from ..pgbm.io import save_pgbm
+    from ..progress import Progress
+    from ..sensors.lidar import LidarSpec
 
     t0 = time.perf_counter()
     outputs = [(output, "pgbm"), (pbstream, "pbstream"), (bag, "bag"), (preview, "preview")]
@@ -332,17 +333,17 @@ def run_ogm2pgbm(
         bar.update()
     files = [str(save_pgbm(pgbm, output))]
     if pbstream is not None:
-        from .pgbm.pbstream import write_pbstream
+        from ..pgbm.pbstream import write_pbstream
 
         write_pbstream(pgbm, pbstream)
         files.append(str(pbstream))
     if bag is not None:
-        from .pgbm.rosbag import write_bag
+        from ..pgbm.rosbag import write_bag
 
         write_bag(pgbm, bag)
         files.append(str(bag))
     if preview is not None:
-        from .pgbm.preview import render_preview
+        from ..pgbm.preview import render_preview
 
         render_preview(grid, pgbm, preview, title=f"{Path(name).name}: PGBM")
         files.append(str(preview))
@@ -407,7 +408,7 @@ def _cmd_ogm2pgbm(args: argparse.Namespace) -> int:
 # configs
 # --------------------------------------------------------------------------------------
 def _cmd_configs(args: argparse.Namespace) -> int:
-    from .configfiles import config_path, list_configs
+    from ..configfiles import config_path, list_configs
 
     if args.name:
         path = config_path(args.name)
@@ -530,23 +531,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print this config (e.g. amcl_paper)")
     p.set_defaults(func=_cmd_configs)
 
-    # Subcommands that live with their subsystem: each module has register(subparsers), and
-    # its handlers take the parsed args and return an exit code.
-    import importlib
-
-    for module in _SUBCOMMAND_MODULES:
-        try:
-            mod = importlib.import_module(module, __package__)
-        except ModuleNotFoundError as e:
-            if e.name and e.name.startswith(__package__):  # subsystem not built yet
-                continue
-            raise
-        mod.register(sub)
+    # The subsystems' commands (cli/<name>.py): each module has register(subparsers), and its
+    # handlers take the parsed args and return an exit code.
+    for module in (_bim, _sim, _mapping, _localize, _evaluate):
+        module.register(sub)
     return parser
-
-
-# In --help order.
-_SUBCOMMAND_MODULES = (".bim.cli", ".sim.cli", ".mapping.cli", ".filters.cli", ".eval.cli")
 
 
 def _enable_compilation_cache() -> None:

@@ -18,7 +18,7 @@ def _list(value: str | None) -> tuple[str, ...] | None:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .runner import ReproduceConfig, reproduce
+    from ..eval.runner import ReproduceConfig, reproduce
 
     t0 = time.perf_counter()
     if args.seeds is not None and (args.seeds < 1):
@@ -26,7 +26,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.seed is not None and args.seed < 0:
         raise ParameterError(f"--seed must be an integer >= 0, got {args.seed}")
     if args.coordinator or args.num_processes > 1:
-        from .distributed import initialize
+        from ..eval.distributed import initialize
 
         if not args.coordinator:
             raise ParameterError("--num-processes > 1 needs --coordinator HOST:PORT")
@@ -67,8 +67,8 @@ def _cmd_world_seeds(args: argparse.Namespace, t0: float) -> int:
 
     from ..maps.io import save_map
     from ..pgbm import ogm_to_pgbm
-    from .robustness import METHODS, WORLD_TYPES, figure, markdown, world_seed_benchmark
-    from .runner import load_building
+    from ..eval.robustness import METHODS, WORLD_TYPES, figure, markdown, world_seed_benchmark
+    from ..eval.runner import load_building
 
     k = args.world_seeds
     if k < 1:
@@ -131,7 +131,7 @@ def _cmd_log(args: argparse.Namespace, t0: float) -> int:
     from .._fileio import check_output_dir
     from ..maps.io import load_map, save_map
     from ..sim.load import load_sequence
-    from .logbench import METHOD_NAMES, figure, log_benchmark, markdown, public
+    from ..eval.logbench import METHOD_NAMES, figure, log_benchmark, markdown, public
 
     if args.world_seeds is not None:
         raise ParameterError("--log and --world-seeds are two benchmarks; give one")

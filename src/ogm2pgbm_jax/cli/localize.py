@@ -70,7 +70,7 @@ def filter_settings(method: str, sequence: Any, config: Any, global_localization
     """(config to load, what it is) for ``method`` (``amcl`` / ``gmcl``) on ``sequence``:
     ``config`` when given, else the built-in config that fits the sequence's robot
     (:data:`~.config.DEFAULT_CONFIGS`), else the filter's defaults."""
-    from .config import default_config_name
+    from ..filters.config import default_config_name
 
     if config is not None:
         return config, f"{config}"
@@ -125,13 +125,13 @@ def run_localization(
 
     import jax
 
-    from .. import __version__
+    from .._version import __version__
     from .._fileio import write_text_atomic
     from ..maps.io import load_map
     from ..sim import load_sequence
-    from .config import motion_model_mismatch
-    from .pf import amcl, gmcl
-    from .runner import run_filter
+    from ..filters.config import motion_model_mismatch
+    from ..filters.pf import amcl, gmcl
+    from ..filters.runner import run_filter
 
     seq = load_sequence(seq_dir)
     map_path = _default_map(seq_dir, map_path, required=True)
@@ -199,15 +199,15 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, runs, p
     import jax
     import numpy as np
 
-    from .. import __version__
+    from .._version import __version__
     from .._fileio import write_text_atomic
     from ..gbl import check_lidar, check_map_frame, run_gbl, run_gmcl_gbl
     from ..gbl.tracker import load_config
     from ..maps.io import load_map
     from ..pgbm.io import load_pgbm
     from ..sim import load_sequence
-    from .config import DEFAULT_GBL_CONFIGS, motion_model_mismatch
-    from .pf import gmcl
+    from ..filters.config import DEFAULT_GBL_CONFIGS, motion_model_mismatch
+    from ..filters.pf import gmcl
 
     seq = load_sequence(seq_dir)
     if gbl_config is None and seq.drive in DEFAULT_GBL_CONFIGS:

@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ParameterError
-from ..maps.distance import distance_field
-from ..maps.grid import OccupancyGrid, world_to_grid
+from .distance import distance_field
+from .grid import OccupancyGrid, world_to_grid
 
 
 class Field(NamedTuple):

@@ -13,7 +13,7 @@ import warnings
 from pathlib import Path
 
 from ..errors import ParameterError
-from .defaults import (DEFAULT_OBSTACLE_CLASSES, GEOMETRY_LIBRARIES, GEOMETRY_LIBRARY,
+from ..bim.defaults import (DEFAULT_OBSTACLE_CLASSES, GEOMETRY_LIBRARIES, GEOMETRY_LIBRARY,
                        LIDAR_HEIGHT)
 
 SYNTHETIC_NAME = "synthetic_office.ifc"
@@ -26,12 +26,12 @@ def _progress(msg: str) -> None:
 def run_ifc2ogm(args: argparse.Namespace) -> int:
     """Handler of ``ogm2pgbm-jax ifc2ogm``."""
     from .._fileio import check_output_dir
-    from .output import write_maps
+    from ..bim.output import write_maps
 
     out = check_output_dir(Path(args.output))
     model = args.model
     if model is None:
-        from .synthetic import synthetic_office
+        from ..bim.synthetic import synthetic_office
 
         model = out / SYNTHETIC_NAME
         if not model.exists():
@@ -46,7 +46,7 @@ def run_ifc2ogm(args: argparse.Namespace) -> int:
 
 
 def _convert(args: argparse.Namespace, model: Path):
-    from .convert import ifc_to_maps
+    from ..bim.convert import ifc_to_maps
 
     return ifc_to_maps(
         model,

@@ -86,7 +86,7 @@ def _cmd_mapping(args: argparse.Namespace) -> int:
     from ..maps.io import save_map
     from ..progress import Progress
     from ..sim.load import load_sequence
-    from .build import endpoint_alignment, map_from_scans
+    from ..mapping.build import endpoint_alignment, map_from_scans
 
     if not (args.resolution > 0 and math.isfinite(args.resolution)):
         raise ParameterError(f"--resolution must be > 0 m, got {args.resolution:g}")
@@ -141,7 +141,7 @@ def _cmd_mapping(args: argparse.Namespace) -> int:
 
 def register(subparsers: Any) -> None:
     """Add ``mapping`` to the ``ogm2pgbm-jax`` command."""
-    from .defaults import DEFAULT_MAX_RANGE, P_HIT, P_MISS
+    from ..mapping.defaults import DEFAULT_MAX_RANGE, P_HIT, P_MISS
 
     p = subparsers.add_parser(
         "mapping",

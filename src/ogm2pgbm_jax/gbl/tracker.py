@@ -649,6 +649,32 @@ def node_schedule(odom: np.ndarray, cfg: GBLConfig) -> np.ndarray:
     return np.asarray(out, np.int64)
 
 
+class Track(NamedTuple):
+    """One start's window in the batched tracker (a leading start axis when batched)."""
+
+    win_pose: Any     # (K, 3) window node poses, oldest first
+    slot_ok: Any      # (K,) bool, the slot holds a node
+    prior: Any        # (3,) prior on the oldest node
+    prior_sigma: Any  # (3,)
+    last_pose: Any    # (3,) the newest node's estimate
+    typical: Any      # () exponential average of the good nodes' scores (NaN: none yet)
+    bad: Any          # () int, consecutive failed nodes
+
+
+class Candidate(NamedTuple):
+    """A pose tracked beside a start's until one wins (relocalization, start, offer)."""
+
+    track: Track      # the candidate's own window
+    on: Any           # () bool, under way
+    age: Any          # () int, nodes verified
+    score_sum: Any    # () the candidate's scores summed over them
+    tracked_sum: Any  # () ... and the tracked pose's
+    tracked_fails: Any  # () int, nodes where the tracked pose failed meanwhile
+    need: Any         # () ratio of the sums to win
+    is_reloc: Any     # () bool, a relocalization (needs the tracked pose to fail too)
+    is_offer: Any     # () bool, offered from outside (counted as a relocalization)
+
+
 def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
     """Many starts along one sequence in one jitted call.
 
@@ -704,19 +730,19 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         new_typical = jnp.where(jnp.isnan(typical), sc,
                                 jnp.where(failed, typical,
                                           cfg.score_memory * typical + (1 - cfg.score_memory) * sc))
-        st2 = (sol, ok, new_prior, new_psig, est, new_typical, new_bad)
+        st2 = Track(sol, ok, new_prior, new_psig, est, new_typical, new_bad)
         return st2, (est, cov.astype(jnp.float32), sc.astype(jnp.float32),
                      info.cost.astype(jnp.float32), info.iterations.astype(jnp.int32))
 
     def fresh(pose, odom, last_odom):
         # A restarted window whose prediction at this node is ``pose``.
-        return (jnp.tile(pose, (K, 1)), jnp.zeros(K, bool), pose, init_sigma,
-                se2.compose(pose, se2.between(odom, last_odom)), jnp.float32(jnp.nan),
-                jnp.int32(0))
+        return Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool), pose, init_sigma,
+                     se2.compose(pose, se2.between(odom, last_odom)), jnp.float32(jnp.nan),
+                     jnp.int32(0))
 
     def select(mask, new, old):
-        return tuple(jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
-                     for a, b in zip(old, new))
+        return jax.tree_util.tree_map(
+            lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), old, new)
 
     def step(carry, inp):
         if inp[-1] is None:
@@ -726,7 +752,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         return jax.lax.cond(inp[-1], real_step, skip_step, carry, inp[:-1])
 
     def skip_step(carry, inp):
-        s = carry[0][0].shape[0]
+        s = carry[0].bad.shape[0]
         z = jnp.zeros(s, jnp.float32)
         return carry, (jnp.zeros((s, 3), jnp.float32), jnp.zeros((s, 3, 3), jnp.float32),
                        BatchInfo(z, z, jnp.zeros(s, jnp.int32), jnp.zeros(s, bool)))
@@ -758,7 +784,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             o = jax.lax.cond(wide.any(), widen, lambda o: o, over)
             o = jnp.where(wide[:, None], o, over)
             states = select(hold, jax.vmap(lambda q: fresh(q, odom, last_odom))(o), states)
-            hyp = (hyp[0], hyp[1] & ~hold) + hyp[2:]
+            hyp = hyp._replace(on=hyp.on & ~hold)
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
@@ -775,7 +801,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
                 msum = jnp.where(on, msum + sc, msum)
                 # The tracked pose's own failures meanwhile: after a kidnapping it keeps
                 # failing, after a false alarm it recovers once the clutter is behind.
-                mfail = jnp.where(on & (states[6] > 0), mfail + 1, mfail)
+                mfail = jnp.where(on & (states.bad > 0), mfail + 1, mfail)
                 done = on & (age >= cfg.verify_nodes)
                 still = ~is_reloc | (mfail >= cfg.verify_fail * cfg.verify_nodes)
                 win = done & (csum > need * msum) & still
@@ -796,7 +822,6 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             its = jnp.where(win, c_its, its)
             reloc = win & (is_reloc | is_offer)
             is_offer = is_offer & on
-        hyp = (cand, on, age, csum, msum, mfail, need, is_reloc)
         if offer is not None and cfg.verify_nodes > 0 and cfg.offer_check > 0:
             # A pose offered from outside (GMCL after the hand-off) at another place starts a
             # candidate where none is under way (see ``GBLConfig.offer_check``).
@@ -804,21 +829,21 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
             take = offered & ~on & other
             osc = jax.vmap(lambda q: parts.score(field, q, pts, valid))(offer)
-            new_c = (jax.vmap(lambda q: jnp.tile(q, (K, 1)))(offer),
-                     jnp.zeros_like(cand[1]).at[:, -1].set(True), offer,
-                     jnp.broadcast_to(prior_sigma, offer.shape), offer, osc,
-                     jnp.zeros_like(cand[6]))
+            new_c = Track(jax.vmap(lambda q: jnp.tile(q, (K, 1)))(offer),
+                          jnp.zeros_like(cand.slot_ok).at[:, -1].set(True), offer,
+                          jnp.broadcast_to(prior_sigma, offer.shape), offer, osc,
+                          jnp.zeros_like(cand.bad))
             cand = select(take, new_c, cand)
             z = jnp.zeros_like(csum)
-            hyp = (cand, on | take, jnp.where(take, 0, age), jnp.where(take, z, csum),
-                   jnp.where(take, z, msum), jnp.where(take, 0, mfail),
-                   jnp.where(take, jnp.float32(cfg.offer_check), need), is_reloc & ~take,
-                   is_offer | take)
-        else:
-            hyp = hyp + (is_offer,)
+            on, age, csum, msum, mfail = (on | take, jnp.where(take, 0, age),
+                                          jnp.where(take, z, csum), jnp.where(take, z, msum),
+                                          jnp.where(take, 0, mfail))
+            need = jnp.where(take, jnp.float32(cfg.offer_check), need)
+            is_reloc, is_offer = is_reloc & ~take, is_offer | take
+        hyp = Candidate(cand, on, age, csum, msum, mfail, need, is_reloc, is_offer)
         if cfg.relocalize:
             # A lost start (with no candidate under way) searches the whole map.
-            lost = (states[6] >= cfg.fail_nodes) & ~on
+            lost = (states.bad >= cfg.fail_nodes) & ~hyp.on
 
             def reset(args):
                 states, est, sc, hyp, _ = args
@@ -833,21 +858,21 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
                 d = se2.between(est, jnp.broadcast_to(pose, est.shape))
                 other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
                 accept = lost & other & (sg > cfg.reloc_check * st_)
-                new_st = (jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
-                          prior_sigma, pose, sc2, jnp.int32(0))
+                new_st = Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
+                               prior_sigma, pose, sc2, jnp.int32(0))
                 pick = lambda m, a, b: jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)),
                                                  b[None] if b.ndim < a.ndim else b, a)
-                states = states[:6] + (jnp.where(lost, 0, states[6]).astype(jnp.int32),)
+                states = states._replace(bad=jnp.where(lost, 0, states.bad).astype(jnp.int32))
                 if cfg.verify_nodes > 0:
                     # ... which is then tracked beside it (see ``verify``).
-                    cand = tuple(pick(accept, a, b) for a, b in zip(cand, new_st))
+                    cand = Track(*(pick(accept, a, b) for a, b in zip(cand, new_st)))
                     z = jnp.zeros_like(csum)
-                    hyp = (cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
-                           jnp.where(accept, z, msum), jnp.where(accept, 0, mfail),
-                           jnp.where(accept, jnp.float32(cfg.verify_check), need),
-                           is_reloc | accept, is_offer & ~accept)
+                    hyp = Candidate(cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
+                                    jnp.where(accept, z, msum), jnp.where(accept, 0, mfail),
+                                    jnp.where(accept, jnp.float32(cfg.verify_check), need),
+                                    is_reloc | accept, is_offer & ~accept)
                     return states, est, sc, hyp, jnp.zeros_like(accept)
-                states = tuple(pick(accept, a, b) for a, b in zip(states, new_st))
+                states = Track(*(pick(accept, a, b) for a, b in zip(states, new_st)))
                 return states, pick(accept, est, pose), jnp.where(accept, sc2, sc), hyp, accept
 
             states, est, sc, hyp, jumped = jax.lax.cond(
@@ -867,9 +892,9 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
         s = init_poses.shape[0]
         p = points.shape[1]
         init_poses = jnp.asarray(init_poses, jnp.float32)
-        start = lambda q: (jnp.repeat(q[:, None], K, 1), jnp.zeros((s, K), bool), q,
-                           jnp.tile(init_sigma, (s, 1)), q, jnp.full(s, jnp.nan, jnp.float32),
-                           jnp.zeros(s, jnp.int32))
+        start = lambda q: Track(jnp.repeat(q[:, None], K, 1), jnp.zeros((s, K), bool), q,
+                                jnp.tile(init_sigma, (s, 1)), q,
+                                jnp.full(s, jnp.nan, jnp.float32), jnp.zeros(s, jnp.int32))
         cand, on = start(init_poses), jnp.zeros(s, bool)
         if cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0 and cfg.csm:
             searched = jax.vmap(lambda q: parts.wide_correlative(q, points[0], valid[0]))(
@@ -896,12 +921,11 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             xs = xs + (None, None, act)
         else:
             xs = xs + (sw0(offer).astype(jnp.float32), sw0(offered), act)
-        # Candidates (see ``verify``): states, under way, nodes verified, candidate and
-        # tracked score sums, failures of the tracked pose, the ratio to win, relocalization
-        # (not the start's competition), offered from outside.
+        # The candidates (see ``verify``); at the start, the wide search's pose.
         z = jnp.zeros(s, jnp.float32)
-        hyp = (cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
-               jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool), jnp.zeros(s, bool))
+        hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
+                        jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool),
+                        jnp.zeros(s, bool))
         _, (est, cov, info) = jax.lax.scan(step, (states, hyp, shared), xs)
         sw = lambda a: jnp.swapaxes(a, 0, 1)
         return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)

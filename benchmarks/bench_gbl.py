@@ -154,7 +154,7 @@ def batched(args, field, truth, pts, valid, odom, cfg) -> None:
     parts = _build(field, cfg, "probability")
     import cv2
 
-    from ogm2pgbm_jax.gbl.tracker import _offsets
+    from ogm2pgbm_jax.gbl.matching import _offsets
 
     cands = np.asarray(_offsets(cfg.csm_xy, cfg.csm_xy_step, cfg.csm_yaw_deg, cfg.csm_yaw_step_deg))
     k = 2 * int(round(cfg.csm_xy_step / float(field.resolution))) + 1

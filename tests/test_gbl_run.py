@@ -21,7 +21,7 @@ from ogm2pgbm_jax.gbl import (
     run_gbl,
     run_gmcl_gbl,
 )
-from ogm2pgbm_jax.gbl.tracker import load_config
+from ogm2pgbm_jax.gbl.config import load_config
 
 # Small and quick: the same config everywhere so the tracker compiles once.
 CFG = GBLConfig(window=5, points=120)

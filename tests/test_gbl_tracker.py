@@ -105,7 +105,7 @@ def test_kidnapped_robot_is_detected_and_relocalized():
 
 
 def test_odometry_factor_yaw_sigma_grows_with_distance():
-    from ogm2pgbm_jax.gbl.tracker import _odom_residual
+    from ogm2pgbm_jax.gbl.residuals import _odom_residual
 
     a = jnp.zeros((1, 3))
     meas = jnp.array([[2.0, 0.0, 0.3]])                 # 2 m ahead, turning 0.3 rad

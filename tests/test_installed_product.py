@@ -45,7 +45,7 @@ def test_the_repository_configs_are_the_installed_package_data():
 
 
 def test_every_builtin_config_loads_with_the_loader_its_use_line_names():
-    from ogm2pgbm_jax.gbl.tracker import load_config
+    from ogm2pgbm_jax.gbl.config import load_config
 
     configs = og.list_configs()
     assert {c.name for c in configs} >= {"amcl_paper", "gmcl_paper", "amcl_recovery",

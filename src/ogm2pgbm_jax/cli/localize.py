@@ -202,7 +202,7 @@ def _run_gbl_localization(seq_dir, out_dir, method, map_path, pgbm_path, runs, p
     from .._version import __version__
     from .._fileio import write_text_atomic
     from ..gbl import check_lidar, check_map_frame, run_gbl, run_gmcl_gbl
-    from ..gbl.tracker import load_config
+    from ..gbl.config import load_config
     from ..maps.io import load_map
     from ..pgbm.io import load_pgbm
     from ..sim import load_sequence

@@ -4,7 +4,10 @@
   global localization handed off to the GBL) run a whole sequence for many starts / seeds in
   one jitted call and return a :class:`~ogm2pgbm_jax.filters.RunResult` (:mod:`.run`);
 * :func:`make_tracker` / :func:`make_batch_tracker`: the sliding-window tracker itself
-  (:mod:`.tracker`); :func:`levenberg_marquardt`: the batched robust LM solver (:mod:`ogm2pgbm_jax.optim.lm`).
+  (:mod:`.tracker`), built from the parameters (:mod:`.config`), the map field and the
+  factors' residuals (:mod:`.residuals`), the correlative and global scan matchers
+  (:mod:`.matching`) and the window's LM solve and local map (:mod:`.window`);
+  :func:`levenberg_marquardt`: the batched robust LM solver (:mod:`ogm2pgbm_jax.optim.lm`).
 """
 
 from ..optim import LMInfo, levenberg_marquardt, robust_cost, robust_weight

@@ -37,7 +37,9 @@ import numpy as np
 
 from .. import se2
 from ..errors import MapError, ParameterError
-from .tracker import GBLConfig, make_batch_tracker, node_schedule, probability_field, scan_points
+from .config import GBLConfig
+from .residuals import probability_field, scan_points
+from .tracker import make_batch_tracker, node_schedule
 
 #: Map-frame tolerance (metres) when the sequence's map is compared with the PGBM's.
 FRAME_TOLERANCE = 1e-6
@@ -180,7 +182,7 @@ def _config(config: Any) -> GBLConfig:
         return GBLConfig()
     if isinstance(config, GBLConfig):
         return config
-    from .tracker import load_config
+    from .config import load_config
 
     return load_config(config)
 

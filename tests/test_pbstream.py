@@ -17,6 +17,8 @@ import ogm2pgbm_jax as og
 from ogm2pgbm_jax import se2
 from ogm2pgbm_jax.errors import MapError, Ogm2PgbmError, ParameterError
 from ogm2pgbm_jax.pgbm import pbstream as pb
+from ogm2pgbm_jax.pgbm import protobuf as wire
+from ogm2pgbm_jax.pgbm.render import submaps_to_grid
 from ogm2pgbm_jax.pgbm.model import INTER_SUBMAP, INTRA_SUBMAP, PoseGraphMap, Submap
 from ogm2pgbm_jax.sensors.lidar import LidarSpec
 
@@ -141,33 +143,33 @@ def test_value_mapping_round_trips_every_value():
 # --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("value", [0, 1, 127, 128, 300, 2**31 - 1, 2**32 - 1, 2**63, 2**64 - 1])
 def test_varint_round_trip(value):
-    data = pb.encode_varint(value)
+    data = wire.encode_varint(value)
     assert ref.varint(data, 0) == (value, len(data))
-    assert pb.decode_packed_varints(data).tolist() == [value]
+    assert wire.decode_packed_varints(data).tolist() == [value]
 
 
 def test_negative_int32_is_ten_bytes():
-    assert pb.encode_varint(-1) == b"\xff" * 9 + b"\x01"
-    m = pb.Message(pb.MessageWriter().varint(1, -5).to_bytes())
+    assert wire.encode_varint(-1) == b"\xff" * 9 + b"\x01"
+    m = wire.Message(wire.MessageWriter().varint(1, -5).to_bytes())
     assert m.int32(1) == -5 and m.int64(1) == -5
 
 
 def test_packed_varints_vectorised_match_scalar():
     rng = np.random.default_rng(1)
     values = np.concatenate([rng.integers(-2**31, 2**31, 500), [0, 1, -1, 127, 128, 32767]])
-    data = pb.encode_packed_varints(values)
-    assert data == b"".join(pb.encode_varint(int(v)) for v in values)
-    np.testing.assert_array_equal(pb.decode_packed_varints(data).view(np.int64), values)
+    data = wire.encode_packed_varints(values)
+    assert data == b"".join(wire.encode_varint(int(v)) for v in values)
+    np.testing.assert_array_equal(wire.decode_packed_varints(data).view(np.int64), values)
     with pytest.raises(MapError, match="truncated"):
-        pb.decode_packed_varints(data[:-1] + b"\x80", "somewhere")
+        wire.decode_packed_varints(data[:-1] + b"\x80", "somewhere")
 
 
 def test_message_accessors_and_unknown_fields():
-    w = (pb.MessageWriter().varint(1, 7).double(2, -0.5).float(3, 0.25).string(4, "scan")
-         .message(5, pb.MessageWriter().varint(1, 2)).message(5, pb.MessageWriter())
+    w = (wire.MessageWriter().varint(1, 7).double(2, -0.5).float(3, 0.25).string(4, "scan")
+         .message(5, wire.MessageWriter().varint(1, 2)).message(5, wire.MessageWriter())
          .packed_varints(6, np.array([3, 300, 70000])).varint(99, 12345)
          .double(7, 0.0).varint(8, 0))                   # defaults: omitted
-    m = pb.Message(w.to_bytes())
+    m = wire.Message(w.to_bytes())
     assert (m.uint(1), m.double(2), m.float(3), m.string(4)) == (7, -0.5, 0.25, "scan")
     assert [s.uint(1) for s in m.messages(5)] == [2, 0]
     assert m.repeated_varints(6).tolist() == [3, 300, 70000]
@@ -181,7 +183,7 @@ def test_message_accessors_and_unknown_fields():
                                   b"\x08\xff\xff\xff\xff\xff\xff\xff\xff\xff\xff\x01"])
 def test_garbage_message_raises_map_error(data):
     with pytest.raises(MapError, match="^somewhere: "):
-        pb.Message(data, "somewhere")
+        wire.Message(data, "somewhere")
 
 
 def test_point_cloud_round_trip_keeps_order():
@@ -331,7 +333,7 @@ def test_cell_layout_follows_get_cell_index(tmp_path):
                         constraint_pose=[se2.between(submap.pose, np.zeros(3))],
                         constraint_kind=[INTRA_SUBMAP], constraint_weight=[[1.0, 1.0]])
     path = pb.write_pbstream(pgbm, tmp_path / "one.pbstream")
-    record = next(pb.Message(r) for r in pb.read_records(path)[1:] if pb.Message(r).has(3))
+    record = next(wire.Message(r) for r in pb.read_records(path)[1:] if wire.Message(r).has(3))
     grid = record.message(3).message(2).message(4)
     limits = grid.message(1)
     resolution = limits.double(1)
@@ -364,20 +366,20 @@ def test_cell_layout_follows_get_cell_index(tmp_path):
 def test_known_cells_box_masks_on_read(tmp_path, synthetic):
     """Cells outside known_cells_box are unknown even where a value is stored."""
     records = pb.pbstream_records(synthetic)
-    j = next(k for k, r in enumerate(records) if k and pb.Message(r).has(3))
-    sub = pb.Message(records[j]).message(3)         # the first submap, (0, 0)
+    j = next(k for k, r in enumerate(records) if k and wire.Message(r).has(3))
+    sub = wire.Message(records[j]).message(3)         # the first submap, (0, 0)
     s2d = sub.message(2)
     grid = s2d.message(4)
     original = synthetic.submaps[0]
     h, w = original.shape
     full = pb.probability_to_value(np.full((h, w), 0.5, np.float32))
     cells = full[::-1, ::-1].T.ravel()              # every cell known
-    box = pb.MessageWriter().varint(1, 3).varint(2, 4).varint(3, 1).varint(4, 2)
-    new_grid = (pb.MessageWriter().message(1, bytes(grid.message(1).data))
-                .packed_varints(2, cells).message(3, box).message(4, pb.MessageWriter())
+    box = wire.MessageWriter().varint(1, 3).varint(2, 4).varint(3, 1).varint(4, 2)
+    new_grid = (wire.MessageWriter().message(1, bytes(grid.message(1).data))
+                .packed_varints(2, cells).message(3, box).message(4, wire.MessageWriter())
                 .float(6, 0.1).float(7, 0.9))
-    new_s2d = pb.MessageWriter().message(1, bytes(s2d.message(1).data)).message(4, new_grid)
-    records[j] = pb.MessageWriter().message(3, pb.MessageWriter().message(
+    new_s2d = wire.MessageWriter().message(1, bytes(s2d.message(1).data)).message(4, new_grid)
+    records[j] = wire.MessageWriter().message(3, wire.MessageWriter().message(
         1, bytes(sub.message(1).data)).message(2, new_s2d)).to_bytes()
     path = pb.write_records(tmp_path / "box.pbstream", records)
     back = pb.read_pbstream(path).submaps[0]
@@ -390,7 +392,7 @@ def test_known_cells_box_masks_on_read(tmp_path, synthetic):
 
 def test_submaps_to_grid_renders_known_cells(synthetic, written):
     data = pb.read_pbstream(written)
-    grid = pb.submaps_to_grid(data.submaps)
+    grid = submaps_to_grid(data.submaps)
     assert grid.origin[2] == 0.0 and grid.resolution == 0.05
     s = data.submaps[0]
     rows, cols = np.nonzero(s.known)
@@ -412,13 +414,13 @@ def test_submaps_to_grid_renders_known_cells(synthetic, written):
     # to_grid: the same, as local and global poses coincide in files we write.
     assert data.to_grid() == grid
     with pytest.raises(ParameterError):
-        pb.submaps_to_grid([])
+        submaps_to_grid([])
 
 
 def test_submaps_to_grid_combines_log_odds():
     a = Submap([0, 0, 0], 0.1, [0.0, 0.0], np.full((2, 2), 0.9, np.float32), 1, True)
     b = Submap([0, 0, 0], 0.1, [0.1, 0.0], np.full((2, 2), 0.3, np.float32), 1, True)
-    grid = pb.submaps_to_grid([a, b])
+    grid = submaps_to_grid([a, b])
     assert grid.shape == (2, 3) and grid.origin == (0.0, 0.0, 0.0)
     # Column 1 is known to both: logit mean of 0.9 and 0.3 -> p = 0.72 > 0.65.
     odds = math.sqrt(9.0 * 0.3 / 0.7)
@@ -426,7 +428,7 @@ def test_submaps_to_grid_combines_log_odds():
     np.testing.assert_array_equal(grid.data, [[100, 100, -1]] * 2)
     # A rotated, shifted submap frame (local_poses): the cell moves with it.
     c = Submap([1.0, 2.0, np.pi / 2], 0.1, [0.0, 0.0], np.full((1, 1), 0.9, np.float32), 1, True)
-    g = pb.submaps_to_grid([c], local_poses=[[0.0, 0.0, 0.0]])
+    g = submaps_to_grid([c], local_poses=[[0.0, 0.0, 0.0]])
     # Local cell centre (0.05, 0.05) -> (1 - 0.05, 2 + 0.05) in the map frame.
     rr, cc = g.world_to_cell(np.array([0.95, 2.05]))
     assert g.data[rr, cc] == 100
@@ -503,8 +505,8 @@ def test_garbage_protobuf(tmp_path, payloads, match):
 
 def test_unknown_records_and_fields_are_skipped(synthetic, tmp_path):
     records = pb.pbstream_records(synthetic)
-    extra = pb.MessageWriter().message(15, pb.MessageWriter().varint(1, 3)).to_bytes()
-    header = pb.MessageWriter().varint(1, 2).string(9, "future").to_bytes()
+    extra = wire.MessageWriter().message(15, wire.MessageWriter().varint(1, 3)).to_bytes()
+    header = wire.MessageWriter().varint(1, 2).string(9, "future").to_bytes()
     path = pb.write_records(tmp_path / "extra.pbstream", [header, *records[1:3], extra,
                                                           *records[3:]])
     data = pb.read_pbstream(path)
@@ -530,35 +532,35 @@ def test_inconsistent_content(synthetic, tmp_path):
     records = pb.pbstream_records(synthetic)
     path = tmp_path / "bad.pbstream"
     # Without its first node the constraints that use it refer to nothing.
-    first_node = next(k for k, r in enumerate(records) if k and pb.Message(r).has(4))
-    graph = pb.Message(records[1]).message(1)
+    first_node = next(k for k, r in enumerate(records) if k and wire.Message(r).has(4))
+    graph = wire.Message(records[1]).message(1)
     trajectories = graph.messages(4)
     t0 = trajectories[0]
-    kept = pb.MessageWriter()
+    kept = wire.MessageWriter()
     for node in t0.messages(1)[1:]:
         kept.message(1, bytes(node.data))
     for sub in t0.messages(2):
         kept.message(2, bytes(sub.data))
     kept.varint(3, 0)
-    new_graph = pb.MessageWriter()
+    new_graph = wire.MessageWriter()
     for c in graph.messages(2):
         new_graph.message(2, bytes(c.data))
     new_graph.message(4, kept).message(4, bytes(trajectories[1].data))
     bad = list(records)
-    bad[1] = pb.MessageWriter().message(1, new_graph).to_bytes()
+    bad[1] = wire.MessageWriter().message(1, new_graph).to_bytes()
     del bad[first_node]
     pb.write_records(path, bad)
     if (synthetic.constraint_node == 0).any():
         _expect_map_error(path, r"constraint \d+ refers to node \(0, 0\)")
     # A grid whose cells do not fill its limits.
-    j = next(k for k, r in enumerate(records) if k and pb.Message(r).has(3))
+    j = next(k for k, r in enumerate(records) if k and wire.Message(r).has(3))
     bad = list(records)
-    sub = pb.Message(records[j]).message(3)
+    sub = wire.Message(records[j]).message(3)
     grid = sub.message(2).message(4)
-    short = (pb.MessageWriter().message(1, bytes(grid.message(1).data))
-             .packed_varints(2, grid.repeated_varints(2)[:-1]).message(4, pb.MessageWriter()))
-    bad[j] = pb.MessageWriter().message(3, pb.MessageWriter().message(
-        1, bytes(sub.message(1).data)).message(2, pb.MessageWriter().message(4, short))).to_bytes()
+    short = (wire.MessageWriter().message(1, bytes(grid.message(1).data))
+             .packed_varints(2, grid.repeated_varints(2)[:-1]).message(4, wire.MessageWriter()))
+    bad[j] = wire.MessageWriter().message(3, wire.MessageWriter().message(
+        1, bytes(sub.message(1).data)).message(2, wire.MessageWriter().message(4, short))).to_bytes()
     pb.write_records(path, bad)
     _expect_map_error(path, r"submap \(0, 0\): grid has \d+ cells, cell limits say")
 

@@ -492,7 +492,8 @@ def test_polygon_insertion_matches_walking_every_ray():
 # exports of a built map
 # --------------------------------------------------------------------------------------
 def test_built_map_through_pbstream_reads_back_and_renders_the_walls(office, tmp_path):
-    from ogm2pgbm_jax.pgbm.pbstream import read_pbstream, submaps_to_grid, write_pbstream
+    from ogm2pgbm_jax.pgbm.pbstream import read_pbstream, write_pbstream
+    from ogm2pgbm_jax.pgbm.render import submaps_to_grid
 
     grid, pgbm = office
     data = read_pbstream(write_pbstream(pgbm, tmp_path / "office.pbstream"))

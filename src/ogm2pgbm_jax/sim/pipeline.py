@@ -40,8 +40,8 @@ from ..maps.grid import OccupancyGrid
 from ..maps.io import save_map
 from ..sensors.lidar import HOKUYO_UST10LX, LidarSpec
 from .agents import AGENT_MODES, AgentPlan, AgentSpec, agent_shapes, plan_agents
-from .motion import Motion, OdometryNoise, RobotRoute, RobotSpec, simulate_motion, \
-    synthesize_odometry
+from .motion import Motion, RobotRoute, RobotSpec, simulate_motion
+from .odometry import OdometryNoise, synthesize_odometry
 from .scans import DEFAULT_CHUNK, LidarNoise, overlap_map, simulate_scans
 from .sequence import Sequence, make_sequence_dir, save_sequence, write_npz
 from .world import WORLDS, World, WorldConfig, make_world, overlap_mask, world_summary

@@ -91,7 +91,7 @@ def test_seeds_equal_a_python_loop_of_step(grid, seq, small):
     fmap = small.prepare(grid, LIDAR)
     step = jax.jit(small.step)
     init = jax.jit(small.init)
-    for i, k in enumerate(jax.random.split(key, 3)):
+    for i, k in enumerate(jax.random.fold_in(key, i) for i in range(3)):   # seed i's key
         keys = jax.random.split(k, t + 1)
         state = init(keys[0], fmap, small.params, arr.ground_truth[0], small.config.initial_cov)
         poses = []
@@ -179,9 +179,30 @@ def test_map_without_free_space_for_global_localization(seq, small):
     assert "no free cell" in str(e.value) and "\n" not in str(e.value)
 
 
+def test_a_list_of_seeds_runs_those_seeds_of_the_count(grid, seq, small, tracking):
+    # Seed i's run depends on its index only: seeds [7, 2] are rows 7 and 2 of the 10.
+    some = run_filter(jax.random.key(0), small, grid, seq, num_seeds=[7, 2])
+    np.testing.assert_array_equal(some.poses, tracking.poses[[7, 2]])
+
+
+def test_one_initial_pose_per_seed(grid, seq, small):
+    # Three seeds from three starts = each seed run alone from its own start.
+    gt0 = sequence_arrays(seq).ground_truth[0]
+    starts = gt0 + np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.05], [-0.25, 0.1, -0.08]])
+    key = jax.random.key(4)
+    both = run_filter(key, small, grid, seq, num_seeds=3, initial_pose=starts)
+    for i in range(3):
+        alone = run_filter(key, small, grid, seq, num_seeds=[i], initial_pose=starts[i])
+        np.testing.assert_array_equal(both.poses[i], alone.poses[0])
+    assert not np.array_equal(both.poses[0], both.poses[1])
+    with pytest.raises(ParameterError, match="one such row per seed"):
+        run_filter(key, small, grid, seq, num_seeds=2, initial_pose=starts)
+
+
 def test_bad_seed_count_and_filter(grid, seq, small):
-    with pytest.raises(ParameterError, match="num_seeds"):
-        run_filter(jax.random.key(0), small, grid, seq, num_seeds=0)
+    for bad in (0, -1, [], [1, 1], [-2], [0.5], True):
+        with pytest.raises(ParameterError, match="num_seeds"):
+            run_filter(jax.random.key(0), small, grid, seq, num_seeds=bad)
     with pytest.raises(ParameterError, match="Filter"):
         run_filter_arrays(jax.random.key(0), "amcl", None, seq.odom_poses, seq.ranges)
 

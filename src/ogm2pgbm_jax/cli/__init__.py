@@ -576,7 +576,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     """A warning of ours (a ``UserWarning``: a repaired log, a storey map that is mostly
     obstacle) as one line, without the source line Python would print under it."""
     stream = file or sys.stderr
-    if issubclass(category, UserWarning) and not issubclass(category, DeprecationWarning):
+    if issubclass(category, UserWarning):
         print(f"ogm2pgbm-jax: warning: {message}", file=stream)
     else:
         stream.write(warnings.formatwarning(message, category, filename, lineno, line))

@@ -31,6 +31,7 @@ import numpy as np
 
 from .._sharding import shard_map
 from ..errors import ParameterError
+from ..localize.seeds import seed_keys
 
 AXIS = "seeds"
 
@@ -56,12 +57,6 @@ def initialize(coordinator: str, num_processes: int, process_id: int,
         pass
     jax.distributed.initialize(coordinator_address=str(coordinator), num_processes=num_processes,
                                process_id=process_id, local_device_ids=local_device_ids)
-
-
-def seed_keys(key: jax.Array, seeds: Sequence[int]) -> jax.Array:
-    """Keys of the seed indices ``seeds``: ``fold_in(key, i)`` each."""
-    idx = jnp.asarray(np.asarray(seeds, np.uint32))
-    return jax.vmap(lambda i: jax.random.fold_in(key, i))(idx)
 
 
 def seed_mesh(devices: Sequence[Any] | None = None) -> jax.sharding.Mesh:

@@ -16,7 +16,6 @@ Sequences are read by :func:`ogm2pgbm_jax.localize.sequence_arrays`; plain array
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from typing import Any
 
@@ -24,12 +23,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import se2
 from ..errors import MapError, ParameterError
-from ..maps.grid import OccupancyGrid
-from ..sensors.lidar import LidarSpec
 from ..localize.result import RunResult
-from ..localize.sequence import SequenceArrays, sequence_arrays
+from ..localize.seeds import seed_indices, seed_keys
+from ..localize.sequence import sequence_arrays
+from ..maps.grid import OccupancyGrid
 from . import core
 from .config import FilterParams
 from .pf import Filter, FilterKernel, FilterMap, Info
@@ -63,7 +61,8 @@ def run_program(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: 
         fmap, params: the prepared map and the numbers.
         odom: (T, 3) odometry at the scans; used: (T, B_used) the used beams of every scan;
             first_scan: (num_beams,) the first full scan (GMCL's SER at a global start).
-        pose0, cov0: (3,), (3, 3) pose-tracking start (ignored when ``global_init``).
+        pose0, cov0: (3,) or (S, 3) per seed, and (3, 3): pose-tracking start (ignored when
+            ``global_init``).
 
     Returns:
         :class:`~.pf.Info` of (S, T, ...) arrays.
@@ -99,6 +98,10 @@ def run_program(kernel: FilterKernel, global_init: bool, keys: jax.Array, fmap: 
 
     if global_init:
         states = grouped(lambda k: kernel.init(k, fmap, params, ranges=first_scan), init_keys)
+    elif pose0.ndim == 2:
+        poses = jnp.concatenate([pose0, jnp.repeat(pose0[-1:], padded - num_seeds, axis=0)])
+        states = grouped(lambda k, q: kernel.init(k, fmap, params, pose=q, cov=cov0),
+                         init_keys, poses)
     else:
         states = grouped(lambda k: kernel.init(k, fmap, params, pose=pose0, cov=cov0),
                          init_keys)
@@ -129,20 +132,22 @@ _run_jit = jax.jit(run_program, static_argnames=("kernel", "global_init"))
 
 def run_filter_arrays(
     key: jax.Array, filter: Filter, fmap: FilterMap, odom: Any, ranges: Any,
-    num_seeds: int = 30, *, params: FilterParams | None = None, initial_pose: Any = None,
+    num_seeds: Any = 30, *, params: FilterParams | None = None, initial_pose: Any = None,
     initial_cov: Any = None, global_localization: bool = False,
 ) -> Info:
     """The array entry point of :func:`run_filter`.
 
     Args:
-        key: root PRNG key; seed ``i`` uses ``jax.random.split(key, num_seeds)[i]``.
+        key: root PRNG key; seed ``i`` uses ``fold_in(key, i)``
+            (:mod:`ogm2pgbm_jax.localize.seeds`).
         filter: from :func:`~.pf.amcl` / :func:`~.pf.gmcl`.
         fmap: ``filter.prepare(grid, lidar, T_base_laser)``.
         odom: (T, 3) ``T_odom_base`` at the scans.
         ranges: (T, num_beams) full scans, metres.
-        num_seeds: runs.
+        num_seeds: runs: a count (seeds ``0 .. n-1``) or a list of seed indices.
         params: numbers (default ``filter.params``).
-        initial_pose, initial_cov: (3,), (3, 3) for pose tracking (default: the config's).
+        initial_pose, initial_cov: (3,) or (S, 3) (one per seed), and (3, 3), for pose
+            tracking (default: the config's).
         global_localization: start without a pose (uniform / SER).
 
     Returns:
@@ -151,8 +156,7 @@ def run_filter_arrays(
     if not isinstance(filter, Filter):
         raise ParameterError(f"expected a Filter from amcl() or gmcl(), got "
                              f"{type(filter).__name__}")
-    if isinstance(num_seeds, bool) or not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
-        raise ParameterError(f"num_seeds must be a positive integer, got {num_seeds!r}")
+    seeds = seed_indices(num_seeds)
     params = filter.params if params is None else params
     odom = np.asarray(odom, np.float32)
     ranges = np.asarray(ranges, np.float32)
@@ -171,22 +175,24 @@ def run_filter_arrays(
     used = ranges[:, np.asarray(fmap.beam_index)]
     pose0 = filter.config.initial_pose if initial_pose is None else initial_pose
     cov0 = filter.config.initial_cov if initial_cov is None else initial_cov
-    pose0 = np.asarray(pose0, np.float32).reshape(-1)
+    pose0 = np.asarray(pose0, np.float32)
+    pose0 = pose0.reshape(-1) if pose0.size == 3 else pose0
     cov0 = np.asarray(cov0, np.float32)
-    if pose0.shape != (3,) or not np.isfinite(pose0).all():
-        raise ParameterError(f"initial pose must be three finite numbers, got {initial_pose!r}")
+    if pose0.shape not in ((3,), (len(seeds), 3)) or not np.isfinite(pose0).all():
+        raise ParameterError(f"initial pose must be three finite numbers or one such row per "
+                             f"seed ({len(seeds)}, 3), got shape {pose0.shape}")
     if cov0.shape != (3, 3) or not np.isfinite(cov0).all():
         raise ParameterError(f"initial covariance must be a finite (3, 3) matrix, got shape "
                              f"{cov0.shape}")
     params = jax.tree_util.tree_map(lambda a: jnp.asarray(a), params)
-    keys = jax.random.split(key, int(num_seeds))
+    keys = seed_keys(key, seeds)
     return _run_jit(filter.kernel, bool(global_localization), keys, fmap, params,
                     jnp.asarray(odom), jnp.asarray(used), jnp.asarray(ranges[0]),
                     jnp.asarray(pose0), jnp.asarray(cov0))
 
 
 def run_filter(
-    key: jax.Array, filter: Filter, grid: OccupancyGrid, sequence: Any, num_seeds: int = 30,
+    key: jax.Array, filter: Filter, grid: OccupancyGrid, sequence: Any, num_seeds: Any = 30,
     *, params: FilterParams | None = None, initial_pose: Any = None, initial_cov: Any = None,
     global_localization: bool = False, fmap: FilterMap | None = None,
 ) -> RunResult:
@@ -197,10 +203,11 @@ def run_filter(
         filter: :func:`~.pf.amcl` or :func:`~.pf.gmcl`.
         grid: the map the filter localizes in.
         sequence: scans + odometry (+ ground truth), see the module docstring.
-        num_seeds: independent runs.
+        num_seeds: independent runs: a count (seeds ``0 .. n-1``) or a list of seed indices;
+            seed ``i`` runs on ``fold_in(key, i)`` whatever the others.
         params: numbers to use instead of ``filter.params`` (no recompilation).
-        initial_pose: (3,) start pose for pose tracking; default: the ground truth at the
-            first scan, else the config's ``initial_pose_*``.
+        initial_pose: (3,) start pose for pose tracking, or (S, 3) one per seed; default:
+            the ground truth at the first scan, else the config's ``initial_pose_*``.
         initial_cov: (3, 3); default the config's ``initial_cov_*``.
         global_localization: start from no pose (uniform over free space; SER for GMCL).
         fmap: a prepared map (``filter.prepare(grid, lidar, T_base_laser)``) to reuse.

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..configfiles import read_config
+from ..configfiles import from_mapping, read_config
 from ..errors import ParameterError
 
 
@@ -150,40 +150,4 @@ def load_config(config: Any, **overrides: Any) -> GBLConfig:
             raise ParameterError(f"{path}: expected a mapping of GBLConfig fields")
         values = values.get("gbl", values) if isinstance(values.get("gbl"), dict) else values
     values.update(overrides)
-    fields = {f.name: f for f in dataclasses.fields(GBLConfig)}
-    out: dict[str, Any] = {}
-    for name, value in values.items():
-        if name not in fields:
-            import difflib
-
-            close = difflib.get_close_matches(str(name), list(fields), 1)
-            hint = f"; did you mean {close[0]!r}" if close else ""
-            raise ParameterError(f"{where}: unknown GBL parameter {name!r}{hint}")
-        default = getattr(GBLConfig(), name)
-        try:
-            if isinstance(default, bool):
-                if not isinstance(value, bool):
-                    raise TypeError
-                out[name] = value
-            elif isinstance(default, int):
-                if isinstance(value, bool) or int(value) != value:
-                    raise TypeError
-                out[name] = int(value)
-            elif isinstance(default, float):
-                if isinstance(value, bool):
-                    raise TypeError
-                out[name] = float(value)
-            elif isinstance(default, tuple):
-                v = tuple(float(x) for x in value)
-                if len(v) != len(default):
-                    raise TypeError
-                out[name] = v
-            else:
-                out[name] = str(value)
-        except (TypeError, ValueError):
-            raise ParameterError(f"{where}: GBL parameter {name} must be like {default!r}, got "
-                                 f"{value!r}") from None
-    try:
-        return GBLConfig(**out)
-    except ParameterError as e:
-        raise ParameterError(f"{where}: {e}") from None
+    return from_mapping(GBLConfig, values, where, "GBL parameter")

@@ -29,7 +29,7 @@ import functools
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,13 +37,13 @@ import cv2
 import numpy as np
 
 from .. import se2
-from ..configfiles import read_config
+from ..configfiles import from_mapping, read_config
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid
 from ..sensors.lidar import HOKUYO_UST10LX, LidarSpec
 from . import coverage
 from .model import DEFAULT_START_TIME, INTER_SUBMAP, INTRA_SUBMAP, PoseGraphMap, Submap
-from .probability import UNKNOWN_VALUE, update_table, value_to_probability
+from .probability import update_table, value_to_probability
 
 # fillPoly's sub-pixel precision: coordinates carry this many fractional bits.
 _SHIFT = 4
@@ -121,22 +121,7 @@ class PgbmConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> PgbmConfig:
-        if not isinstance(d, dict):
-            raise ParameterError(f"{where}: expected a mapping of options, got {type(d).__name__}")
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ParameterError(f"{where}: unknown option(s) {unknown}; valid: {sorted(names)}")
-        d = dict(d)
-        if "lidar" in d:
-            d["lidar"] = LidarSpec.from_dict(d["lidar"], f"{where}: lidar")
-        for k in ("intra_weights", "inter_weights"):
-            if k in d and (not isinstance(d[k], (list, tuple)) or len(d[k]) != 2):
-                raise ParameterError(f"{where}: {k} must be two numbers [translation, rotation]")
-        try:
-            return cls(**d)
-        except TypeError as e:  # a wrongly typed value that the checks above did not name
-            raise ParameterError(f"{where}: {e}") from None
+        return from_mapping(cls, d, where, "PGBM option")
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> PgbmConfig:

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..configfiles import from_mapping, unknown_name
 from ..errors import ParameterError
 
 
@@ -84,22 +85,19 @@ class LidarSpec:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "lidar") -> LidarSpec:
-        if not isinstance(d, dict):
-            raise ParameterError(f"{where}: expected a mapping of lidar fields, got {type(d).__name__}")
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(d) - known - {"fov_deg"})
-        if unknown:
-            raise ParameterError(
-                f"{where}: unknown lidar field(s) {unknown}; expected some of {sorted(known | {'fov_deg'})}"
-            )
-        if "fov_deg" in d:
+        """From a mapping of the fields, or of ``num_beams``, ``fov_deg``, ``range_max``,
+        ``range_min`` and the rest (:meth:`from_fov`)."""
+        if isinstance(d, dict) and "fov_deg" in d:
+            known = set(cls.__dataclass_fields__) | {"fov_deg"}
+            for k in d:
+                if k not in known:
+                    raise unknown_name(k, known, where, "lidar field")
             rest = {k: v for k, v in d.items() if k not in ("fov_deg", "num_beams", "range_max",
                                                             "range_min", "angle_min",
                                                             "angle_increment")}
             return cls.from_fov(d.get("num_beams", cls.num_beams), d["fov_deg"],
                                 d.get("range_max", cls.range_max), d.get("range_min", 0.0), **rest)
-        return cls(**d)
-
+        return from_mapping(cls, d, where, "lidar field")
 
 HOKUYO_UST10LX = LidarSpec()
 # The reference implementation's laser: 360 beams at 1 deg, 10 m.

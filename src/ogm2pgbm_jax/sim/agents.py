@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..configfiles import from_mapping
 from ..errors import ParameterError
 from .planning import (
     Planner,
@@ -115,14 +116,7 @@ class AgentSpec:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "agents") -> AgentSpec:
-        if not isinstance(d, dict):
-            raise ParameterError(f"{where}: expected a mapping of agent fields")
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ParameterError(f"{where}: unknown field(s) {bad}; "
-                                 f"expected some of {sorted(known)}")
-        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+        return from_mapping(cls, d, where, "agent field")
 
 
 @dataclass(frozen=True)

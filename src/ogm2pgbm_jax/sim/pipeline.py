@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import se2
 from .._version import __version__
-from ..configfiles import read_config
+from ..configfiles import from_mapping, read_config
 from ..errors import ParameterError
 from ..maps.grid import OccupancyGrid
 from ..maps.io import save_map
@@ -149,42 +149,7 @@ class SimConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "config") -> SimConfig:
-        if not isinstance(d, dict):
-            raise ParameterError(f"{where}: expected a mapping of simulation fields")
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ParameterError(f"{where}: unknown field(s) {bad}; expected some of "
-                                 f"{sorted(known)}")
-        kw = dict(d)
-        nested = {"lidar": LidarSpec, "lidar_noise": LidarNoise, "robot": RobotSpec,
-                  "odometry": OdometryNoise, "agents": AgentSpec, "world_config": WorldConfig}
-        for key, typ in nested.items():
-            if key not in kw:
-                continue
-            val = kw[key]
-            if isinstance(val, typ):
-                continue
-            if not isinstance(val, dict):
-                raise ParameterError(f"{where}: field {key!r} must be a mapping")
-            try:
-                if hasattr(typ, "from_dict"):
-                    kw[key] = typ.from_dict(val, where=f"{where}: {key}")
-                else:
-                    kn = {f.name for f in dataclasses.fields(typ)}
-                    unk = sorted(set(val) - kn)
-                    if unk:
-                        raise ParameterError(f"{where}: {key}: unknown field(s) {unk}; expected "
-                                             f"some of {sorted(kn)}")
-                    kw[key] = typ(**val)
-            except TypeError as exc:
-                raise ParameterError(f"{where}: field {key!r}: {exc}") from None
-        if "T_base_laser" in kw and isinstance(kw["T_base_laser"], list):
-            kw["T_base_laser"] = tuple(kw["T_base_laser"])
-        try:
-            return cls(**kw)
-        except ParameterError as exc:
-            raise ParameterError(f"{where}: {exc}") from None
+        return from_mapping(cls, d, where, "simulation field")
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike) -> SimConfig:

@@ -33,6 +33,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ..configfiles import from_mapping
 from ..errors import ParameterError
 from ..maps.distance import distance_field
 from ..maps.grid import FREE, OCCUPIED, OccupancyGrid, world_to_grid
@@ -109,15 +110,7 @@ class WorldConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "world") -> WorldConfig:
-        if not isinstance(d, dict):
-            raise ParameterError(f"{where}: expected a mapping of world fields")
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ParameterError(f"{where}: unknown field(s) {bad}; "
-                                 f"expected some of {sorted(known)}")
-        d = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
-        return cls(**d)
+        return from_mapping(cls, d, where, "world field")
 
 
 @dataclass(frozen=True, eq=False)

@@ -94,13 +94,18 @@ def test_kidnapped_robot_is_detected_and_relocalized():
     for d in inc * (1 + rng.normal(0, 0.03, inc.shape)):
         odom.append(se2.compose(odom[-1], d))
     pts, valid = scan_points(ranges, lidar.angles, lidar.range_min, lidar.range_max, 360)
-    track = make_tracker(probability_field(pgbm), GBLConfig())
+    cfg = GBLConfig()
+    track = make_tracker(probability_field(pgbm), cfg)
     est, info = track(jnp.asarray(truth[0], jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
                       jnp.asarray(np.asarray(odom), jnp.float32))
     err = np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T)
     reloc = np.flatnonzero(np.asarray(info.relocalized))
     assert err[: len(a)].max() < 0.3 and not (reloc < len(a)).any()   # no false alarm before
-    assert len(reloc) >= 1 and reloc[0] - len(a) <= 20                 # detected within 2 m
+    # The candidate replaces the tracked pose once verified: fail_nodes failed nodes raise the
+    # alarm, verify_nodes more decide; a node every 0.2 m is every 2nd scan here (3 nodes'
+    # slack for the score to drop below the alarm level).
+    nodes = cfg.fail_nodes + cfg.verify_nodes + 3
+    assert len(reloc) >= 1 and reloc[0] - len(a) <= 2 * nodes
     assert err[reloc[0] + 5:].max() < 0.3                              # and tracked after
 
 
@@ -119,3 +124,33 @@ def test_odometry_factor_yaw_sigma_grows_with_distance():
     np.testing.assert_allclose(r0[2], np.sin(0.01) / 0.05, rtol=1e-5)
     np.testing.assert_allclose(r1[2], np.sin(0.01) / 0.13, rtol=1e-5)
     np.testing.assert_array_equal(r0[:2], r1[:2])
+
+
+def test_the_step_form_is_the_batched_tracker_on_one_start(drive):
+    # make_tracker decides the nodes online (float32) and runs the batched tracker's node step:
+    # the same node scans as node_schedule, the same first node as make_batch_tracker and the
+    # same track after it (the two programs compile apart, so the last bits, and through the
+    # discrete correlative search a few millimetres, may differ), and between nodes the last
+    # node's estimate moved by the odometry.
+    from ogm2pgbm_jax.gbl.tracker import make_batch_tracker, node_schedule
+
+    _, pgbm, truth, odom, pts, valid = drive
+    cfg = GBLConfig()
+    field = probability_field(pgbm)
+    init = (truth[0] + np.array([0.1, -0.1, 0.05])).astype(np.float32)
+    est, info = make_tracker(field, cfg)(init, pts, valid, odom.astype(np.float32))
+    est = np.asarray(est)
+    sched = node_schedule(odom, cfg)
+    np.testing.assert_array_equal(np.flatnonzero(np.asarray(info.node)), sched)
+    b_est, _, _ = make_batch_tracker(field, cfg)(
+        init[None], pts[sched], valid[sched], odom[sched].astype(np.float32))
+    b_est = np.asarray(b_est)[0]
+    np.testing.assert_allclose(est[sched[0]], b_est[0], atol=1e-5)
+    gap = np.hypot(*(est[sched, :2] - b_est[:, :2]).T)
+    turn = np.abs(se2.wrap_angle(est[sched, 2] - b_est[:, 2]))
+    assert gap.max() < 0.05 and np.degrees(turn.max()) < 2.0
+    assert rmse(est, truth)[0] < 0.03 and rmse(b_est, truth[sched])[0] < 0.03
+    last = np.searchsorted(sched, np.arange(len(odom)), side="right") - 1
+    moved = se2.compose(est[sched[last]], se2.between(odom[sched[last]], odom))
+    off = np.setdiff1d(np.arange(len(odom)), sched)
+    np.testing.assert_allclose(est[off, :2], moved[off, :2], atol=1e-4)

@@ -38,10 +38,10 @@ class GBLConfig:
     lm_iterations: int = 8
     lm_tol: float = 1e-6              # LM stops when the relative cost change is below this
     init_sigma: tuple[float, float, float] = (0.3, 0.3, 0.2)   # prior on the first node
-    init_search_xy: float = 0.45      # batched tracker: wider correlative search at the start
+    init_search_xy: float = 0.45      # wider correlative search at the start
     init_search_yaw_deg: float = 15.0 # (0 switches it off)
-    covariance: bool = True           # batched tracker: Laplace covariance of the newest node
-    # Local map (batched tracker, probability mode): the window's older scans, rolled along
+    covariance: bool = True           # Laplace covariance of the newest node
+    # Local map (probability mode): the window's older scans, rolled along
     # as a small probability grid around the newest node, also explain its points (and its
     # correlative search), so furniture the BIM lacks helps instead of hurting.  Without it
     # the correlative matcher snaps onto clutter (the cause of the divergences in the
@@ -74,7 +74,7 @@ class GBLConfig:
     # A lost start moves to the global search's pose only when that scores this many times
     # better than its tracked pose (1.0: whenever it is better; 0: always, as before).
     reloc_check: float = 1.3
-    # Batched tracker: the global search's candidates, the tracked pose and a hand-off pose
+    # The global search's candidates, the tracked pose and a hand-off pose
     # are compared on the newest ``reloc_window`` nodes of the window (their scans placed by
     # the odometry between them), not on one scan: a look-alike place that explains the
     # newest scan rarely explains the path that led there.  1: the newest scan only (at most
@@ -84,7 +84,7 @@ class GBLConfig:
     # the alarm was false, tracking goes on.
     reloc_same_xy: float = 0.5
     reloc_same_yaw_deg: float = 15.0
-    # Batched tracker: a relocalization candidate is tracked side by side with the tracked
+    # A relocalization candidate is tracked side by side with the tracked
     # pose for ``verify_nodes`` nodes and replaces it only when its mean score over them is
     # ``verify_check`` times the tracked pose's (a look-alike place that explains a few scans
     # better loses once the robot has left the cluttered stretch that raised the alarm).

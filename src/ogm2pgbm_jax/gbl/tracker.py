@@ -22,9 +22,9 @@ quadratic (``robust_odometry`` puts them under the loss too, as before).
 When the score of ``fail_nodes`` consecutive nodes stays below ``fail_ratio`` times the
 typical score (an exponential average over good nodes), the tracker raises an alarm: a
 **global search** scores poses on a grid over the whole free space (coarse, on a strongly
-max-filtered map), refines the best ones with the correlative matcher, and restarts the
-window there (:func:`make_tracker`).  Debris, clutter and people lower the score as much
-as a wrong pose does, so the batched tracker checks an alarm before it acts on it:
+max-filtered map) and refines the best ones with the correlative matcher.  Debris, clutter
+and people lower the score as much as a wrong pose does, so the tracker checks an alarm
+before it acts on it:
 
 * the refined candidates are ranked by how well they explain the newest ``reloc_window``
   nodes (their scans placed by the odometry between them), not one scan, and the best
@@ -36,21 +36,21 @@ as a wrong pose does, so the batched tracker checks an alarm before it acts on i
   stretch better loses once the robot has left it, while after a real kidnapping the tracked
   pose keeps failing and the candidate wins.  The output stays the tracked pose meanwhile.
 
-**Local map** (``local_map``, batched tracker): the window's older scans, at their current
+**Local map** (``local_map``): the window's older scans, at their current
 estimates, are rolled along as a small probability grid around the newest node (a Gaussian
 bump per cell that at least ``local_map_min_nodes`` nodes hit, so people walking along do not
 enter it); the newest node's points (in the correlative search and in LM) score on
 whichever of the prior map and the local map explains them better, so furniture and clutter
 that the BIM lacks help instead of hurt.
 
-:func:`make_batch_tracker` runs many starts at once over the node scans only (the motion
-filter reads the odometry, so the schedule is shared; :func:`node_schedule`) and keeps the
-global search out of ``vmap`` (see there); :func:`ogm2pgbm_jax.gbl.run_gbl` drives it.
+One node step (``_kernel``) does all of it for many starts at once; :func:`make_batch_tracker`
+scans it over the node scans only (the motion filter reads the odometry, so the schedule is
+shared; :func:`node_schedule`) and keeps the global search out of ``vmap`` (see there);
+:func:`ogm2pgbm_jax.gbl.run_gbl` drives it.  :func:`make_tracker` scans the same step over
+every scan of one start, the motion filter deciding online.
 
 Everything is fixed-shape (the window is a ring of ``window`` slots with a validity mask), so
-one compiled function tracks any sequence of the same shape, and ``vmap`` runs many starts
-or sequences together (under ``vmap`` both sides of every ``lax.cond`` run, so batched
-tracking should switch ``relocalize`` off).
+one compiled function tracks any sequence of the same shape.
 """
 
 from __future__ import annotations
@@ -105,69 +105,46 @@ def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
 
 def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
     """A jitted ``track(init_pose (3,), points (T, P, 2), valid (T, P), odom (T, 3)) ->
-    (poses (T, 3), TrackInfo)`` for one start (see :func:`make_batch_tracker` for many)."""
-    parts = _build(field, cfg, mode)
-    score, correlative, global_search, solve, K = (parts.score, parts.correlative,
-                                                   parts.global_search, parts.solve, parts.K)
+    (poses (T, 3), TrackInfo)`` for one start over every scan, as it would run online.
 
-    def step(state, inp):
-        (win_pose, win_pts, win_valid, win_odom, slot_ok, prior, last_pose, last_odom,
-         typical, bad) = state
+    It is the batched tracker's node step (:func:`make_batch_tracker`, every feature: the
+    wide start search, the local map, verified relocalization) for one start, with the motion
+    filter of :func:`node_schedule` deciding scan by scan (in float32) which scans become
+    nodes; between nodes the pose is the last node's estimate moved by the odometry.
+    """
+    init, _, real_step = _kernel(field, cfg, mode)
+    lim = math.radians(cfg.node_angle_deg)
+    nan = jnp.float32(jnp.nan)
+
+    def scan_step(c, inp):
+        carry, ref, est, first = c
         pts, valid, odom = inp
-        pred = se2.compose(last_pose, se2.between(last_odom, odom))
-        delta = se2.between(last_odom, odom)
-        is_node = (jnp.hypot(delta[0], delta[1]) > cfg.node_distance) | \
-                  (jnp.abs(delta[2]) > math.radians(cfg.node_angle_deg)) | ~slot_ok.any()
+        d = se2.between(ref, odom)
+        is_node = first | (jnp.hypot(d[0], d[1]) > cfg.node_distance) | (jnp.abs(d[2]) > lim)
 
-        def add_node(_):
-            guess = correlative(pred, pts, valid) if cfg.csm else pred
-            # The oldest node leaves: the next one takes its estimate as the new prior.
-            leaving = slot_ok[0] & slot_ok.all()
-            new_prior = jnp.where(leaving, win_pose[1], jnp.where(slot_ok.any(), prior, guess))
-            wp = jnp.concatenate([win_pose[1:], guess[None]])
-            wpts = jnp.concatenate([win_pts[1:], pts[None]])
-            wv = jnp.concatenate([win_valid[1:], valid[None]])
-            wo = jnp.concatenate([win_odom[1:], odom[None]])
-            ok = jnp.concatenate([slot_ok[1:], jnp.ones(1, bool)])
-            sol, info = solve(wp, wpts, wv, wo, ok, new_prior)
-            est = sol[-1]
-            sc = score(field, est, pts, valid)
-            failed = sc < cfg.fail_ratio * typical
-            new_bad = jnp.where(failed, bad + 1, 0)
-            new_typical = jnp.where(failed | jnp.isnan(typical), jnp.where(jnp.isnan(typical), sc, typical),
-                                    cfg.score_memory * typical + (1 - cfg.score_memory) * sc)
-            out = ((sol, wpts, wv, wo, ok, new_prior, est, odom, new_typical, new_bad),
-                   (est, sc.astype(jnp.float32), info.cost.astype(jnp.float32),
-                    info.iterations.astype(jnp.int32), jnp.asarray(False)))
-            if not cfg.relocalize:
-                return out
+        def node(_):
+            carry2, (e, _, bi) = real_step(carry, (pts, valid, odom, None, None, None, None,
+                                                    None))
+            return (carry2, odom, e[0]), (e[0], bi.score[0], bi.cost[0], bi.iterations[0],
+                                          bi.relocalized[0])
 
-            def reset(_):
-                pose = global_search(pts, valid)
-                sc2 = score(field, pose, pts, valid)
-                st = (jnp.tile(pose, (K, 1)), wpts, wv, jnp.tile(odom, (K, 1)),
-                      jnp.zeros(K, bool).at[-1].set(True), pose, pose, odom, sc2, jnp.int32(0))
-                return st, (pose, sc2.astype(jnp.float32), jnp.float32(0.0), jnp.int32(0),
-                            jnp.asarray(True))
+        def between_nodes(_):
+            pred = se2.compose(est, se2.between(ref, odom))
+            return (carry, ref, est), (pred, nan, jnp.float32(0.0), jnp.int32(0),
+                                       jnp.asarray(False))
 
-            return jax.lax.cond(new_bad >= cfg.fail_nodes, reset, lambda _: out, None)
-
-        def predict(_):
-            # Between nodes: odometry from the last node; the state stays.
-            return state, (pred, jnp.float32(jnp.nan), jnp.float32(0.0), jnp.int32(0),
-                           jnp.asarray(False))
-
-        new_state, (est, sc, cost, its, reloc) = jax.lax.cond(is_node, add_node, predict, None)
-        return new_state, (est, TrackInfo(is_node, sc, cost, its, reloc))
+        (carry, ref, est), (pose, sc, cost, its, rel) = jax.lax.cond(
+            is_node, node, between_nodes, None)
+        return (carry, ref, est, jnp.asarray(False)), (pose, TrackInfo(is_node, sc, cost, its,
+                                                                       rel))
 
     @jax.jit
     def track(init_pose, points, valid, odom):
-        p = points.shape[1]
-        init_pose = jnp.asarray(init_pose, jnp.float32)
-        state = (jnp.tile(init_pose, (K, 1)), jnp.zeros((K, p, 2), jnp.float32),
-                 jnp.zeros((K, p), bool), jnp.tile(odom[0], (K, 1)), jnp.zeros(K, bool),
-                 init_pose, init_pose, odom[0], jnp.float32(jnp.nan), jnp.int32(0))
-        _, (poses, info) = jax.lax.scan(step, state, (points, valid, odom))
+        q = jnp.asarray(init_pose, jnp.float32).reshape(1, 3)
+        odom = jnp.asarray(odom, jnp.float32)
+        carry = init(q, points[0], valid[0], odom[0])
+        c0 = (carry, odom[0], q[0], jnp.asarray(True))
+        _, (poses, info) = jax.lax.scan(scan_step, c0, (points, valid, odom))
         return poses, info
 
     return track
@@ -226,23 +203,13 @@ class Candidate(NamedTuple):
     is_offer: Any     # () bool, offered from outside (counted as a relocalization)
 
 
-def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
-    """Many starts along one sequence in one jitted call.
-
-    Returns ``track(init_poses (S, 3), points (N, P, 2), valid (N, P), odom (N, 3)) ->
-    (poses (S, N, 3), covariances (S, N, 3, 3), BatchInfo)`` over the **node scans only**
-    (:func:`node_schedule`; the poses in between are the last node's estimate moved by the
-    odometry, see :func:`ogm2pgbm_jax.gbl.run.run_gbl`).
-
-    Unlike ``vmap(make_tracker(...))`` the scans' ring buffer is shared by the starts, the
-    first node gets a wider correlative search (``init_search_*``) and a prior of
-    ``init_sigma``, and the global search runs unbatched behind a ``lax.cond`` on "some start
-    is lost" (its result depends on the scan only), so batched tracking keeps
-    relocalization at no cost while every start tracks.  Covariances (with
-    ``cfg.covariance``) are the Laplace approximation of the newest node's marginal in the
-    window; zeros otherwise.  A restart from ``override`` with ``wide`` (a hand-off) is
-    checked against the global search on that scan (``cfg.handoff_check``).
-    """
+def _kernel(field: Field, cfg: GBLConfig, mode: str):
+    """The batched tracker's node step on ``field``: ``(init, step, real_step)``, where
+    ``init(init_poses, points0, valid0, odom0)`` gives the scan carry, ``real_step(carry,
+    (pts, valid, odom, override, hold, wide, offer, offered))`` adds one node for every start
+    (the inputs after ``odom`` may be None) and ``step`` is ``real_step`` with an ``active``
+    flag last (padding nodes leave the carry alone).  :func:`make_batch_tracker` scans it
+    over the node scans, :func:`make_tracker` over every scan of one start."""
     parts = _build(field, cfg, mode)
     K = parts.K
     init_sigma = jnp.asarray(cfg.init_sigma, jnp.float32)
@@ -431,24 +398,19 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             reloc = reloc | jumped
         return (states, hyp, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
 
-    @jax.jit
-    def track(init_poses, points, valid, odom, override=None, hold=None, wide=None,
-              active=None, offer=None, offered=None):
-        """``override`` (S, N, 3), ``hold`` (S, N), ``wide`` (S, N) (all or none): where
-        ``hold``, the start restarts at that node from ``override`` (after the wide search
-        where ``wide``), as in the GMCL hand-off.  ``active`` (N,) bool: False marks padding
-        nodes (at the end), which leave the state alone (their outputs are zeros).
-        ``offer`` (S, N, 3) with ``offered`` (S, N) bool: poses offered as candidates at
-        those nodes (``GBLConfig.offer_check``)."""
+    def init(init_poses, points0, valid0, odom0):
+        """The scan carry of ``init_poses`` (S, 3) before the first node (its scan
+        ``points0``, ``valid0``, odometry ``odom0``): the starts, their candidates (the
+        wide start search's poses, see ``init_check``) and the empty ring of scans."""
         s = init_poses.shape[0]
-        p = points.shape[1]
+        p = points0.shape[0]
         init_poses = jnp.asarray(init_poses, jnp.float32)
         start = lambda q: Track(jnp.repeat(q[:, None], K, 1), jnp.zeros((s, K), bool), q,
                                 jnp.tile(init_sigma, (s, 1)), q,
                                 jnp.full(s, jnp.nan, jnp.float32), jnp.zeros(s, jnp.int32))
         cand, on = start(init_poses), jnp.zeros(s, bool)
         if cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0 and cfg.csm:
-            searched = jax.vmap(lambda q: parts.wide_correlative(q, points[0], valid[0]))(
+            searched = jax.vmap(lambda q: parts.wide_correlative(q, points0, valid0))(
                 init_poses)
             if cfg.verify_nodes > 0:
                 # The wide search's pose competes with the given start (``init_check``): one
@@ -461,7 +423,45 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
                 init_poses = searched
         states = start(init_poses)
         shared = (jnp.zeros((K, p, 2), jnp.float32), jnp.zeros((K, p), bool),
-                  jnp.tile(odom[0], (K, 1)), odom[0])
+                  jnp.tile(odom0, (K, 1)), odom0)
+        # The candidates (see ``verify``); at the start, the wide search's pose.
+        z = jnp.zeros(s, jnp.float32)
+        hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
+                        jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool),
+                        jnp.zeros(s, bool))
+        return states, hyp, shared
+
+    return init, step, real_step
+
+
+def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
+    """Many starts along one sequence in one jitted call.
+
+    Returns ``track(init_poses (S, 3), points (N, P, 2), valid (N, P), odom (N, 3)) ->
+    (poses (S, N, 3), covariances (S, N, 3, 3), BatchInfo)`` over the **node scans only**
+    (:func:`node_schedule`; the poses in between are the last node's estimate moved by the
+    odometry, see :func:`ogm2pgbm_jax.gbl.run.run_gbl`).
+
+    The scans' ring buffer is shared by the starts, the first node gets a wider correlative
+    search (``init_search_*``) and a prior of ``init_sigma``, and the global search runs
+    unbatched behind a ``lax.cond`` on "some start is lost" (its result depends on the scan
+    only), so batched tracking keeps relocalization at no cost while every start tracks.  Covariances (with
+    ``cfg.covariance``) are the Laplace approximation of the newest node's marginal in the
+    window; zeros otherwise.  A restart from ``override`` with ``wide`` (a hand-off) is
+    checked against the global search on that scan (``cfg.handoff_check``).
+    """
+    init, step, _ = _kernel(field, cfg, mode)
+
+    @jax.jit
+    def track(init_poses, points, valid, odom, override=None, hold=None, wide=None,
+              active=None, offer=None, offered=None):
+        """``override`` (S, N, 3), ``hold`` (S, N), ``wide`` (S, N) (all or none): where
+        ``hold``, the start restarts at that node from ``override`` (after the wide search
+        where ``wide``), as in the GMCL hand-off.  ``active`` (N,) bool: False marks padding
+        nodes (at the end), which leave the state alone (their outputs are zeros).
+        ``offer`` (S, N, 3) with ``offered`` (S, N) bool: poses offered as candidates at
+        those nodes (``GBLConfig.offer_check``)."""
+        carry = init(init_poses, points[0], valid[0], odom[0])
         act = None if active is None else jnp.asarray(active, bool)
         sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
         if override is None:
@@ -472,12 +472,7 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
             xs = xs + (None, None, act)
         else:
             xs = xs + (sw0(offer).astype(jnp.float32), sw0(offered), act)
-        # The candidates (see ``verify``); at the start, the wide search's pose.
-        z = jnp.zeros(s, jnp.float32)
-        hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
-                        jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool),
-                        jnp.zeros(s, bool))
-        _, (est, cov, info) = jax.lax.scan(step, (states, hyp, shared), xs)
+        _, (est, cov, info) = jax.lax.scan(step, carry, xs)
         sw = lambda a: jnp.swapaxes(a, 0, 1)
         return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)
 

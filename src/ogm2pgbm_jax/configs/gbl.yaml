@@ -52,5 +52,7 @@ verify_check: 1.6       # only with a mean score 1.6x higher
 init_check: 1.0         # the wide start search's pose replaces the given start when it explains
                         # the first verify_nodes nodes better
 verify_fail: 0.5        # ... and the tracked pose to fail at half of the verification nodes
-offer_check: 1.3        # gmcl+gbl: after the hand-off GMCL's confident pose at another place is a
-                        # candidate; it wins with a mean score 1.3x higher (0: no offers)
+offer_check: 0.0        # gmcl+gbl: after the hand-off GMCL's confident pose at another place is a
+                        # candidate that wins with a mean score this many times higher; 0: no
+                        # offers (a confidently wrong GMCL in disaster pulls the GBL away);
+                        # gbl_logs: 1.3

@@ -8,6 +8,10 @@
 # No local map: it is there for furniture and debris a BIM lacks; a map built from the log
 # already holds them, and with nodes 1 m apart the window's own scans then pull the newest
 # node back along a featureless corridor (ACES: 1.1 m behind after 10 m, one run lost).
+# GMCL's offers after the hand-off (offer_check 1.3): on a map from the log GMCL's confidence
+# is trustworthy, and one Intel run that GMCL handed off at a look-alike place 20 m off is
+# then brought back once GMCL finds the truth (off in gbl.yaml: in disaster worlds GMCL is
+# confidently wrong).
 # Everything else is gbl.yaml's.  Chosen on the Intel log; the local map was switched off
 # after that failure on ACES (README, "Real logs").  Odometry that slips by 10 deg or more
 # (ACES's own) needs a wider correlative search (csm_xy 0.3, csm_yaw_deg 15), which loses
@@ -18,3 +22,4 @@ odom_sigma_xy: [0.01, 0.06]
 odom_sigma_yaw: [0.01, 0.06]
 odom_sigma_yaw_per_m: 0.04
 local_map: false
+offer_check: 1.3

@@ -101,9 +101,11 @@ class GBLConfig:
     # place (``reloc_same_*``) offers its pose as a candidate, verified like a relocalization
     # but without the failure requirement: it replaces the tracked pose when its mean score
     # over ``verify_nodes`` nodes is this many times the tracked pose's (a look-alike
-    # hand-off that the GBL cannot see is wrong is undone once GMCL has found the truth;
-    # 0: no offers).
-    offer_check: float = 1.3
+    # hand-off that the GBL cannot see is wrong is undone once GMCL has found the truth).
+    # Only where GMCL's confidence can be trusted: in the simulated disaster worlds GMCL is
+    # confidently wrong and its offers pull the GBL away (GMCL+GBL 30 % -> 12.5 % on world
+    # seeds 2000-2003), so 0 (no offers) here and 1.3 in gbl_logs (maps from the same sensor).
+    offer_check: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:

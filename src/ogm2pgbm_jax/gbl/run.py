@@ -345,11 +345,11 @@ def run_gmcl_gbl(key: jax.Array, pgbm: Any, grid: Any, sequence: Any, *, num_see
     correlative search of the first node), and tracks from then on.  Before that node the
     output poses and covariances are GMCL's (``info.tracking`` False).  A seed whose GMCL
     never gets that certain keeps GMCL's output throughout (``handoff_index == -1``).
-    After the hand-off GMCL's result is still used: at every node where it is that certain
-    at another place than the GBL, its pose is offered to the GBL as a candidate, tracked
-    side by side and taken when it explains the next ``verify_nodes`` nodes
-    ``config.offer_check`` times better (so a look-alike hand-off is undone once GMCL finds
-    the truth; counted in ``relocalizations``).
+    With ``config.offer_check > 0`` (``gbl_logs``) GMCL's result is still used after the
+    hand-off: at every node where it is that certain at another place than the GBL, its pose
+    is offered to the GBL as a candidate, tracked side by side and taken when it explains
+    the next ``verify_nodes`` nodes ``offer_check`` times better (so a look-alike hand-off
+    is undone once GMCL finds the truth; counted in ``relocalizations``).
 
     Args:
         gmcl: a :class:`~ogm2pgbm_jax.filters.Filter` (default :func:`default_gmcl`).

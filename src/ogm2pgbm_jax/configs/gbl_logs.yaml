@@ -1,5 +1,4 @@
-# Graph-based localizer for real logs: odometry that drifts with distance, scans far apart,
-# and a map made from the same sensor.
+# Graph-based localizer for real logs: drifting odometry, scans far apart, maps from the log.
 # The defaults (gbl.yaml) trust the simulator's odometry (1 % of the distance, 0.1 deg per
 # node); real wheel odometry drifts a few percent and a few degrees per metre, and with a
 # node every scan 0.5-1 m apart the window then bends away from the map.  Here the odometry

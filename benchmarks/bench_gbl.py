@@ -127,7 +127,6 @@ def main() -> None:
 
 def batched(args, field, truth, pts, valid, odom, cfg) -> None:
     from ogm2pgbm_jax.gbl import make_batch_tracker, node_schedule
-    from ogm2pgbm_jax.gbl.tracker import _build
 
     sched = node_schedule(np.asarray(odom), cfg)
     P, V, O = jnp.asarray(pts[sched]), jnp.asarray(valid[sched]), jnp.asarray(np.asarray(odom)[sched])
@@ -151,27 +150,26 @@ def batched(args, field, truth, pts, valid, odom, cfg) -> None:
 
     # One correlative search (the real-time matcher's coarse level: every candidate, all
     # points, max-filtered map) in JAX and in numpy.
-    parts = _build(field, cfg, "probability")
-    import cv2
+    from ogm2pgbm_jax.gbl.config import split_config
+    from ogm2pgbm_jax.gbl.matching import build_matching, prepare_maps
 
-    from ogm2pgbm_jax.gbl.matching import _offsets
-
-    cands = np.asarray(_offsets(cfg.csm_xy, cfg.csm_xy_step, cfg.csm_yaw_deg, cfg.csm_yaw_step_deg))
-    k = 2 * int(round(cfg.csm_xy_step / float(field.resolution))) + 1
-    maxed = cv2.dilate(np.asarray(field.values), np.ones((k, k), np.uint8))
-    csm_field = field._replace(values=jnp.asarray(maxed))
+    kernel, params = split_config(cfg)
+    maps = prepare_maps(field, cfg)
+    cands = np.asarray(params.csm_offsets)
+    maxed = np.asarray(maps.csm.values)
     pred = jnp.asarray(truth[100] + [0.05, -0.03, 0.02], jnp.float32)
     p0, v0 = jnp.asarray(pts[100]), jnp.asarray(valid[100])
 
-    def jax_scores(pred, p, v):
-        poses = se2.compose(pred[None], jnp.asarray(cands))
-        return jax.vmap(lambda q: parts.score(csm_field, q, p, v))(poses)
+    def jax_scores(maps, params, pred, p, v):
+        m = build_matching(maps, kernel, params)
+        poses = se2.compose(pred[None], params.csm_offsets)
+        return jax.vmap(lambda q: m.score(maps.csm, q, p, v))(poses)
 
     js = jax.jit(jax_scores)
-    jax.block_until_ready(js(pred, p0, v0))
+    jax.block_until_ready(js(maps, params, pred, p0, v0))
     t0 = time.perf_counter()
     for _ in range(20):
-        sj = jax.block_until_ready(js(pred, p0, v0))
+        sj = jax.block_until_ready(js(maps, params, pred, p0, v0))
     tj = (time.perf_counter() - t0) / 20
     vals = maxed.astype(np.float64)
     ox, oy, res = float(field.origin[0]), float(field.origin[1]), float(field.resolution)

@@ -10,6 +10,7 @@ import pytest
 
 from ogm2pgbm_jax.configfiles import from_mapping
 from ogm2pgbm_jax.errors import ParameterError
+from ogm2pgbm_jax.filters.config import FilterConfig
 from ogm2pgbm_jax.gbl.config import GBLConfig, load_config
 from ogm2pgbm_jax.pgbm import PgbmConfig
 from ogm2pgbm_jax.sensors.lidar import LidarSpec
@@ -18,6 +19,7 @@ from ogm2pgbm_jax.sim.agents import AgentSpec
 from ogm2pgbm_jax.sim.world import WorldConfig
 
 LOADERS = {
+    "filter": (FilterConfig, FilterConfig.from_dict),
     "gbl": (GBLConfig, lambda d, where: load_config(d)),
     "world": (WorldConfig, WorldConfig.from_dict),
     "agents": (AgentSpec, AgentSpec.from_dict),
@@ -33,8 +35,9 @@ def _load(kind, d):
 
 
 def _a_number_field(cls):
+    # (not alpha1 .. alpha5: a typo of one is as close to the others)
     for f in dataclasses.fields(cls):
-        if type(f.default) is float:
+        if type(f.default) is float and not f.name[-1].isdigit():
             return f.name, f.default
     raise AssertionError(cls)
 

@@ -288,3 +288,28 @@ def test_convergence_chart_with_failed_seeds_is_drawn_without_warnings(tmp_path)
         warnings.simplefilter("error")
         report.convergence_chart(cells, ["1-1", "2-1"], tmp_path / "c.png")
     assert (tmp_path / "c.png").stat().st_size > 10_000
+
+
+def test_gbl_and_gmcl_gbl_cells_resume_seed_by_seed(tmp_path, capsys):
+    """GBL starts and GMCL+GBL seeds are seeds like the filters': with one entry of each
+    cell gone, the rerun computes exactly those and restores them bit for bit."""
+    args = ["--sequences", "1-1", "--methods", "gbl,gmcl+gbl", "--seeds", "2",
+            "--gbl-starts", "3", "--duration", "4", "--no-progress"]
+    out = tmp_path / "results"
+    assert main(["reproduce", "-o", str(out), *args]) == 0
+    table = _table(out)
+    cache = out / "cache" / "1-1"
+    gone = [next((cache / "gbl-tracking").glob("*")) / "seed001.npz",
+            next((cache / "gmcl_gbl-global").glob("*")) / "seed000.npz"]
+    before = [np.load(p)["poses"] for p in gone]
+    for p in gone:
+        p.unlink()
+    capsys.readouterr()
+    assert main(["reproduce", "-o", str(out), *args]) == 0
+    text = capsys.readouterr().out
+    # 2 computed (the two entries), the rest of the listed methods' (2 GBL starts, 1
+    # GMCL+GBL seed) from the cache.
+    assert "2 cells computed, 3 from the cache" in text
+    for p, b in zip(gone, before):
+        assert np.array_equal(np.load(p)["poses"], b)
+    assert _table(out) == table

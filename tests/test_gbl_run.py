@@ -58,6 +58,11 @@ def test_perturbed_starts_have_the_asked_magnitudes():
     # Directions and sides vary; same key, same starts.
     assert np.ptp(np.arctan2(*(s[1:, 1::-1] - pose[1::-1]).T)) > 3.0
     assert np.array_equal(s, perturbed_starts(jax.random.key(3), pose, 50, (0.3, np.radians(10.0))))
+    # Start i depends on the key and i only: any subset is those rows.
+    sub = perturbed_starts(jax.random.key(3), pose, [7, 0, 49], (0.3, np.radians(10.0)))
+    assert np.array_equal(sub, s[[7, 0, 49]])
+    assert np.array_equal(perturbed_starts(jax.random.key(3), pose, 5, (0.3, 0.2)),
+                          perturbed_starts(jax.random.key(3), pose, 9, (0.3, 0.2))[:5])
 
 
 def test_node_schedule_follows_the_motion_filter():
@@ -105,6 +110,11 @@ def test_run_gbl_tracks_from_every_perturbed_start(office):
     # Explicit starts: the same starts given as a list run the same program, bit for bit.
     given = run_gbl(None, pgbm, seq, starts=starts, config=CFG, grid=grid)
     assert np.array_equal(given.poses, res.poses)
+    # Starts are seeds: a list of start indices gives those rows of the whole run, bit for
+    # bit (each start tracks on its own), so an evaluation cache can resume start by start.
+    some = run_gbl(jax.random.key(0), pgbm, seq, num_starts=[3, 1], config=CFG, grid=grid)
+    assert np.array_equal(some.poses, res.poses[[3, 1]])
+    assert np.array_equal(some.covariances, res.covariances[[3, 1]])
 
 
 def test_run_gmcl_gbl_hands_off_once_gmcl_is_certain(office):
@@ -131,6 +141,11 @@ def test_run_gmcl_gbl_hands_off_once_gmcl_is_certain(office):
         if e_ref[i, first[0]] < 0.3:
             assert e[i, h[i] + 10:].max() < 0.15
             assert np.sqrt(np.mean(e[i, h[i] + 10:] ** 2)) < 0.03
+    # Seeds are seeds: a list of seed indices with those rows of GMCL's run gives those rows.
+    part = dataclasses.replace(ref, poses=ref.poses[[2, 0]], covariances=ref.covariances[[2, 0]])
+    some = run_gmcl_gbl(jax.random.key(1), pgbm, grid, seq, num_seeds=[2, 0], gmcl=g,
+                        config=CFG, gmcl_result=part)
+    assert np.array_equal(some.poses, res.poses[[2, 0]])
 
 
 def test_lidar_spec_of_the_pgbm_must_match(office):
@@ -173,6 +188,8 @@ def test_bad_run_arguments_are_errors(office):
     grid, pgbm, seq = office
     with pytest.raises(ParameterError, match="num_starts"):
         run_gbl(jax.random.key(0), pgbm, seq, num_starts=0, config=CFG)
+    with pytest.raises(ParameterError, match="num_starts"):
+        run_gbl(jax.random.key(0), pgbm, seq, num_starts=[1, 1], config=CFG)
     with pytest.raises(ParameterError, match="perturbation"):
         run_gbl(jax.random.key(0), pgbm, seq, perturbation=(-1.0, 0.1), config=CFG)
     with pytest.raises(ParameterError, match="PoseGraphMap"):
@@ -225,14 +242,26 @@ def test_padding_nodes_leave_the_track_alone_and_lengths_share_one_program(offic
     # differs and a near-tie of the correlative search may go the other way): the same track.
     assert np.abs(np.asarray(est_p)[:, :n, :2] - np.asarray(est)[:, :, :2]).max() < 0.05
     np.testing.assert_array_equal(np.asarray(info_p.relocalized)[:, :n], np.asarray(info.relocalized))
-    # Two sequences of different lengths (node counts in one bucket): one compiled program.
+    # Two sequences of different lengths (node counts in one bucket), another map object of
+    # the same size and other numbers of the same kernel: one compiled program.
+    import copy
+
+    from ogm2pgbm_jax.gbl.tracker import track_batch
+
     gbl_run._CACHE.clear()
+    track_batch.clear_cache()
     cut = seq.scan_stamps <= seq.scan_stamps[150]
     short = dataclasses.replace(seq, scan_stamps=seq.scan_stamps[cut], ranges=seq.ranges[cut])
     a = run_gbl(jax.random.key(0), pgbm, seq, num_starts=2, config=cfg, grid=grid)
     b = run_gbl(jax.random.key(0), pgbm, short, num_starts=2, config=cfg, grid=grid)
     assert len(b.stamps) < len(a.stamps)
-    assert gbl_run._tracker(pgbm, cfg, "probability", grid)._cache_size() == 1
+    assert track_batch._cache_size() == 1
+    tuned = dataclasses.replace(cfg, fail_ratio=0.6, sigma_p=0.25, verify_check=1.4)
+    c = run_gbl(jax.random.key(0), copy.deepcopy(pgbm), seq, num_starts=2, config=tuned,
+                grid=grid)
+    assert track_batch._cache_size() == 1
+    # ... and the numbers do reach the program (sigma_p scales every scan residual).
+    assert not np.array_equal(c.info.cost, a.info.cost)
 
 
 def test_a_confident_but_wrong_hand_off_is_corrected_by_the_global_check(office):

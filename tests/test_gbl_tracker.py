@@ -110,7 +110,12 @@ def test_kidnapped_robot_is_detected_and_relocalized():
 
 
 def test_odometry_factor_yaw_sigma_grows_with_distance():
+    from ogm2pgbm_jax.gbl.config import split_config
     from ogm2pgbm_jax.gbl.residuals import _odom_residual
+
+    def residual(a, b, meas, cfg):
+        kernel, params = split_config(cfg)
+        return _odom_residual(a, b, meas, params, kernel.yaw_per_m)
 
     a = jnp.zeros((1, 3))
     meas = jnp.array([[2.0, 0.0, 0.3]])                 # 2 m ahead, turning 0.3 rad
@@ -118,8 +123,8 @@ def test_odometry_factor_yaw_sigma_grows_with_distance():
     base = GBLConfig(odom_sigma_xy=(0.01, 0.05), odom_sigma_yaw=(0.02, 0.1))
     per_m = GBLConfig(odom_sigma_xy=(0.01, 0.05), odom_sigma_yaw=(0.02, 0.1),
                       odom_sigma_yaw_per_m=0.04)
-    r0 = np.asarray(_odom_residual(a, b, meas, base))[0]
-    r1 = np.asarray(_odom_residual(a, b, meas, per_m))[0]
+    r0 = np.asarray(residual(a, b, meas, base))[0]
+    r1 = np.asarray(residual(a, b, meas, per_m))[0]
     # sin(0.01) / (0.02 + 0.1 * 0.3) and / (0.02 + 0.1 * 0.3 + 0.04 * 2); x, y unchanged.
     np.testing.assert_allclose(r0[2], np.sin(0.01) / 0.05, rtol=1e-5)
     np.testing.assert_allclose(r1[2], np.sin(0.01) / 0.13, rtol=1e-5)

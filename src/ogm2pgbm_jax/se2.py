@@ -45,6 +45,17 @@ def between(a: Any, b: Any) -> Any:
     return compose(inverse(a), b)
 
 
+def relative_position(a: Any, b: Any) -> Any:
+    """Where the position of pose (or point) ``b`` (..., >= 2) lies in the frame of pose
+    ``a`` (..., 3): ``R(-yaw_a) (b - a)``, (..., 2); :func:`between`'s translation without
+    forming the inverse."""
+    xp = _xp(a, b)
+    a, b = xp.asarray(a), xp.asarray(b)
+    c, s = xp.cos(a[..., 2]), xp.sin(a[..., 2])
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    return xp.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+
 def transform_points(pose: Any, points: Any) -> Any:
     """Points (..., N, 2) given in the frame of ``pose`` (..., 3) -> parent frame (..., N, 2)."""
     xp = _xp(pose, points)

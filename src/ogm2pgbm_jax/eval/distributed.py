@@ -9,8 +9,9 @@ resumed run or a run on more devices gives the same numbers.
 The seed axis is split with JAX's own machinery: the seeds' keys are laid out over a 1-D
 :class:`jax.sharding.Mesh` of all devices (axis ``"seeds"``) and the filter's scan runs under
 ``shard_map``, each device scanning its own seeds (no communication: the seeds are
-independent), then the poses are gathered.  The seed count is padded up to a multiple of
-the device count with extra keys whose results are dropped.
+independent), then the poses are gathered.  The seed count is padded once, up to whole
+groups of :data:`~ogm2pgbm_jax.filters.runner.SEED_GROUP` seeds per device, with extra keys
+whose results are dropped.
 
 Multi-host: every process calls :func:`initialize` (``jax.distributed.initialize`` with the
 coordinator address, the number of processes and this process's id; on CPU the gloo
@@ -31,7 +32,8 @@ import numpy as np
 
 from .._sharding import shard_map
 from ..errors import ParameterError
-from ..localize.seeds import seed_keys
+from ..filters.runner import SEED_GROUP
+from ..localize.seeds import seed_indices, seed_keys
 
 AXIS = "seeds"
 
@@ -118,9 +120,7 @@ def run_filter_seeds(key: jax.Array, filter: Any, grid: Any, sequence: Any, seed
     if not isinstance(filter, Filter):
         raise ParameterError(f"expected a Filter from amcl() or gmcl(), got "
                              f"{type(filter).__name__}")
-    seeds = [int(s) for s in seeds]
-    if not seeds or min(seeds) < 0:
-        raise ParameterError(f"seeds must be a non-empty list of indices >= 0, got {seeds!r}")
+    seeds = [int(s) for s in seed_indices(seeds, "seeds")]
     seq = sequence_arrays(sequence)
     if fmap is None:
         fmap = filter.prepare(grid, seq.lidar, seq.T_base_laser)
@@ -138,8 +138,10 @@ def run_filter_seeds(key: jax.Array, filter: Any, grid: Any, sequence: Any, seed
     ranges = np.asarray(seq.ranges, np.float32)
     used = ranges[:, np.asarray(fmap.beam_index)]
     mesh = seed_mesh(devices)
-    n_dev = mesh.devices.size
-    padded = seeds + [max(seeds) + 1 + k for k in range((-len(seeds)) % n_dev)]
+    # Padded once, here: every device gets whole groups of SEED_GROUP seeds (the runner's
+    # unit, so it pads nothing more); the extra keys' runs are dropped.
+    per = mesh.devices.size * SEED_GROUP
+    padded = seeds + [max(seeds) + 1 + k for k in range((-len(seeds)) % per)]
     gkeys = _global_keys(np.asarray(jax.random.key_data(seed_keys(key, padded))), mesh)
     params = jax.tree_util.tree_map(lambda a: jnp.asarray(a), params)
     prog = _sharded_program(filter.kernel, bool(global_localization), mesh)

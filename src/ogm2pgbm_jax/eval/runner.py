@@ -438,9 +438,10 @@ class Runner:
     def run(self, method: str, mode: str, seq_name: str, seq: Any, seq_digest: str) -> JobResult:
         """One (method, mode, sequence) cell.
 
-        Particle filters: the seeds missing from the cache are computed (seed ``i`` gives the
-        same numbers in any batch, see :func:`~.distributed.run_filter_seeds`).  GBL: its
-        starts are drawn inside ``run_gbl`` from one key, so a cell is computed whole.
+        Every method computes only the seeds missing from the cache (seed ``i`` gives the
+        same numbers in any batch: the particle filters' keys, see
+        :func:`~.distributed.run_filter_seeds`; GBL's start ``i``, see
+        :func:`~ogm2pgbm_jax.gbl.perturbed_starts`, and each start tracks on its own).
         GMCL+GBL hands off from the cell ``gmcl / global`` of the same sequence (read from
         the cache, or computed and cached now), so GMCL runs once for both rows.
         """
@@ -460,25 +461,25 @@ class Runner:
             t0 = time.perf_counter()
             jkey = job_key(self.cfg.seed, method, mode, seq_name)
             if method == "gbl":
-                res = self.run_gbl(jkey, self.pgbm, seq, num_starts=n, grid=self.grid)
+                res = self.run_gbl(jkey, self.pgbm, seq, num_starts=todo, grid=self.grid)
             else:
                 g_key = self.cell_key("gmcl", "global", seq_digest)
                 g_poses, g_covs, _, _ = self._filter_cell("gmcl", "global", seq_name, arrays,
                                                           g_key, covariances=True)
                 g = RunResult(method="gmcl", sequence=seq_name, stamps=arrays.stamps,
-                              poses=g_poses, covariances=g_covs, info=None,
+                              poses=g_poses[todo], covariances=g_covs[todo], info=None,
                               ground_truth=arrays.ground_truth, global_localization=True,
                               wall_s=0.0)
-                res = self.run_gmcl_gbl(jkey, self.pgbm, self.grid, seq, num_seeds=n,
+                res = self.run_gmcl_gbl(jkey, self.pgbm, self.grid, seq, num_seeds=todo,
                                         gmcl=self.filters["gmcl"], gmcl_result=g)
             allp = np.asarray(res.poses, np.float32)
-            if allp.shape != (n, num_poses, 3):
+            if allp.shape != (len(todo), num_poses, 3):
                 raise ParameterError(f"{method} returned poses of shape {allp.shape}, "
-                                     f"expected {(n, num_poses, 3)}")
+                                     f"expected {(len(todo), num_poses, 3)}")
             wall = time.perf_counter() - t0
-            for i in todo:
-                poses[i] = allp[i]
-                self.cache.save(seq_name, method, mode, key, i, allp[i])
+            for j, i in enumerate(todo):
+                poses[i] = allp[j]
+                self.cache.save(seq_name, method, mode, key, i, allp[j])
         return JobResult(method, mode, seq_name, poses, todo, wall, key)
 
 

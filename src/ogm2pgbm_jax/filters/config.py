@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..configfiles import read_config
+from ..configfiles import from_mapping, read_config, unknown_name
 from ..errors import ParameterError
 from .motion import MOTION_MODELS
 from .resampling import RESAMPLERS
@@ -370,14 +370,16 @@ class FilterConfig:
         """Build from canonical, nav2, ROS 1 or GMCL names (see the module docstring);
         ``base`` supplies defaults that differ from nav2's (e.g. :data:`GMCL_DEFAULTS`)."""
         values = {**(base or {}), **canonical_parameters(d, where)}
+        # The package's one loader: each value takes its field's type, the range checks
+        # speak with ``where`` in front (ROS names are translated above).
         try:
-            return cls(**values)
+            return from_mapping(cls, values, where, "parameter")
         except ParameterError as exc:
             msg = str(exc)
-            default = "filter config: "
+            default = f"{where}: filter config: "
             if msg.startswith(default):
-                msg = msg[len(default):]
-            raise ParameterError(f"{where}: {msg}") from None
+                msg = f"{where}: " + msg[len(default):]
+            raise ParameterError(msg) from None
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike, base: dict[str, Any] | None = None
@@ -468,8 +470,7 @@ def canonical_parameters(d: dict[str, Any], where: str = "filter config") -> dic
                                      f"(square cells), got {rx!r} and {ry!r}")
             put("energy_map_resolution", value, "energy_map_resolution_x/y")
         else:
-            raise ParameterError(f"{where}: unknown parameter {name!r}"
-                                 f"{_suggest(name, VALID_NAMES)}")
+            raise unknown_name(name, VALID_NAMES, where, "parameter")
     # YAML integers for float fields are fine; integral floats for integer fields too.
     for k, v in values.items():
         default = _FIELDS[k][0]

@@ -3,10 +3,13 @@
 * :func:`run_gbl` (pose tracking from perturbed starts) and :func:`run_gmcl_gbl` (GMCL's
   global localization handed off to the GBL) run a whole sequence for many starts / seeds in
   one jitted call and return a :class:`~ogm2pgbm_jax.filters.RunResult` (:mod:`.run`);
-* :func:`make_tracker` / :func:`make_batch_tracker`: the sliding-window tracker itself
-  (:mod:`.tracker`), built from the parameters (:mod:`.config`), the map field and the
-  factors' residuals (:mod:`.residuals`), the correlative and global scan matchers
+* :func:`track_batch` / :func:`track_online`: the sliding-window tracker itself
+  (:mod:`.tracker`), one compiled program per :class:`GBLKernel` (static structure) with the
+  maps (:class:`GBLMaps`, :func:`prepare_maps`) and the numbers (:class:`GBLParams`) traced
+  (:func:`split_config` turns a :class:`GBLConfig` into both); built from the factors'
+  residuals (:mod:`.residuals`), the correlative and global scan matchers
   (:mod:`.matching`) and the window's LM solve and local map (:mod:`.window`);
+  :func:`make_batch_tracker` / :func:`make_tracker` bind them to a field and a config;
   :func:`levenberg_marquardt`: the batched robust LM solver (:mod:`ogm2pgbm_jax.optim.lm`).
 """
 
@@ -22,19 +25,31 @@ from .run import (
 )
 from .tracker import (
     BatchInfo,
+    Carry,
     GBLConfig,
+    GBLKernel,
+    GBLMaps,
+    GBLParams,
     TrackInfo,
     load_config,
     make_batch_tracker,
     make_tracker,
     node_schedule,
+    prepare_maps,
     probability_field,
     scan_points,
+    split_config,
+    track_batch,
+    track_online,
 )
 
 __all__ = [
     "BatchInfo",
+    "Carry",
     "GBLConfig",
+    "GBLKernel",
+    "GBLMaps",
+    "GBLParams",
     "GBLRunInfo",
     "LMInfo",
     "TrackInfo",
@@ -47,10 +62,14 @@ __all__ = [
     "make_tracker",
     "node_schedule",
     "perturbed_starts",
+    "prepare_maps",
     "probability_field",
     "robust_cost",
     "robust_weight",
     "run_gbl",
     "run_gmcl_gbl",
     "scan_points",
+    "split_config",
+    "track_batch",
+    "track_online",
 ]

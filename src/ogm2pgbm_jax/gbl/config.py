@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
+
+import numpy as np
 
 from ..configfiles import from_mapping, read_config
 from ..errors import ParameterError
@@ -128,6 +130,134 @@ class GBLConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0:
                 raise ParameterError(f"{name} must be a number >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class GBLKernel:
+    """The tracker's structure (static: a change compiles a new program): array sizes, loop
+    counts and which parts run.  Everything else is a traced number in :class:`GBLParams`."""
+
+    mode: str = "probability"        # "probability" (PGBM submaps) or "distance" (OGM)
+    window: int = 10
+    loss: str = "huber"
+    robust_odometry: bool = False
+    yaw_per_m: bool = False           # odom_sigma_yaw_per_m is not zero
+    lm_iterations: int = 8
+    covariance: bool = True
+    local_map: bool = True            # (probability mode only)
+    local_map_cells: int = 256
+    csm: bool = True
+    csm_points: int = 120
+    csm_refine: bool = True
+    init_search: bool = True
+    relocalize: bool = True
+    reloc_points: int = 90
+    reloc_top: int = 32
+    reloc_window: int = 6             # at most ``window``
+    verify: bool = True               # verify_nodes > 0
+    handoff_check: bool = True        # handoff_check > 0
+    offers: bool = False              # offer_check > 0 (and verify)
+
+
+class GBLParams(NamedTuple):
+    """The tracker's numbers, traced (a new value runs the same compiled program).  Each is
+    the float32 rounding of the :class:`GBLConfig` expression it stands for, as a Python
+    constant in the traced code would be, so both give the same bits."""
+
+    sigma_p: Any
+    sigma_d: Any
+    loss_scale: Any
+    odom_sigma_xy: Any                # (2,)
+    odom_sigma_yaw: Any               # (2,)
+    odom_sigma_yaw_per_m: Any
+    prior_sigma: Any                  # (3,)
+    init_sigma: Any                   # (3,)
+    lm_tol: Any
+    node_distance: Any
+    node_angle: Any                   # rad
+    fail_ratio: Any
+    fail_nodes: Any                   # int32
+    score_memory: Any
+    score_keep: Any                   # 1 - score_memory
+    handoff_check: Any
+    reloc_check: Any
+    same_xy: Any
+    same_yaw: Any                     # rad
+    verify_nodes: Any                 # int32
+    verify_check: Any
+    verify_fail_nodes: Any            # verify_fail * verify_nodes
+    init_check: Any
+    init_same_xy: Any                 # half a correlative step: the wide search moved
+    init_same_yaw: Any
+    offer_check: Any
+    local_map_p: Any
+    local_map_min_nodes: Any
+    local_map_taps: Any               # (5,) the Gaussian bump of a local-map hit
+    csm_offsets: Any                  # (C, 3) the correlative search window
+    wide_offsets: Any                 # (W, 3) ... at the start
+    half_offsets: Any                 # (H, 3) ... its half-step refinement
+    fine_offsets: Any                 # (F, 3) the global search's refinement
+
+
+def offsets(xy_half: float, xy_step: float, yaw_half_deg: float, yaw_step_deg: float
+            ) -> np.ndarray:
+    """(n, 3) float32 grid of (dx, dy, dyaw) offsets within the half-widths, x slowest."""
+    n_xy = int(round(xy_half / xy_step))
+    xy = np.arange(-n_xy, n_xy + 1) * xy_step
+    n_yaw = int(round(yaw_half_deg / yaw_step_deg))
+    yaw = np.radians(np.arange(-n_yaw, n_yaw + 1) * yaw_step_deg)
+    gx, gy, gyaw = np.meshgrid(xy, xy, yaw, indexing="ij")
+    return np.c_[gx.ravel(), gy.ravel(), gyaw.ravel()].astype(np.float32)
+
+
+def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, GBLParams]:
+    """``cfg`` as the static :class:`GBLKernel` and the traced :class:`GBLParams`."""
+    if mode not in ("probability", "distance"):
+        raise ParameterError(f"mode must be 'probability' or 'distance', got {mode!r}")
+    init_search = cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0
+    kernel = GBLKernel(
+        mode=mode, window=cfg.window, loss=cfg.loss, robust_odometry=bool(cfg.robust_odometry),
+        yaw_per_m=bool(cfg.odom_sigma_yaw_per_m), lm_iterations=int(cfg.lm_iterations),
+        covariance=bool(cfg.covariance), local_map=bool(cfg.local_map) and mode == "probability",
+        local_map_cells=int(cfg.local_map_cells), csm=bool(cfg.csm),
+        csm_points=int(cfg.csm_points), csm_refine=bool(cfg.csm_refine),
+        init_search=init_search and bool(cfg.csm), relocalize=bool(cfg.relocalize),
+        reloc_points=int(cfg.reloc_points), reloc_top=int(cfg.reloc_top),
+        reloc_window=min(int(cfg.reloc_window), cfg.window), verify=cfg.verify_nodes > 0,
+        handoff_check=cfg.handoff_check > 0,
+        offers=cfg.offer_check > 0 and cfg.verify_nodes > 0)
+    f = np.float32
+    taps = np.exp(-0.5 * (np.arange(-2, 3) / max(cfg.local_map_blur, 1e-3)) ** 2)
+    n_ref = int(round(cfg.reloc_xy / cfg.csm_xy_step / 2))
+    n_ryaw = int(round(cfg.reloc_yaw_deg / 2 / cfg.csm_yaw_step_deg))
+    wide = offsets(cfg.init_search_xy, cfg.csm_xy_step, cfg.init_search_yaw_deg,
+                   cfg.csm_yaw_step_deg) if init_search else None
+    csm = offsets(cfg.csm_xy, cfg.csm_xy_step, cfg.csm_yaw_deg, cfg.csm_yaw_step_deg)
+    params = GBLParams(
+        sigma_p=f(cfg.sigma_p), sigma_d=f(cfg.sigma_d), loss_scale=f(cfg.loss_scale),
+        odom_sigma_xy=np.asarray(cfg.odom_sigma_xy, f),
+        odom_sigma_yaw=np.asarray(cfg.odom_sigma_yaw, f),
+        odom_sigma_yaw_per_m=f(cfg.odom_sigma_yaw_per_m),
+        prior_sigma=np.asarray(cfg.prior_sigma, f), init_sigma=np.asarray(cfg.init_sigma, f),
+        lm_tol=f(cfg.lm_tol), node_distance=f(cfg.node_distance),
+        node_angle=f(math.radians(cfg.node_angle_deg)), fail_ratio=f(cfg.fail_ratio),
+        fail_nodes=np.int32(cfg.fail_nodes), score_memory=f(cfg.score_memory),
+        score_keep=f(1 - cfg.score_memory), handoff_check=f(cfg.handoff_check),
+        reloc_check=f(cfg.reloc_check), same_xy=f(cfg.reloc_same_xy),
+        same_yaw=f(math.radians(cfg.reloc_same_yaw_deg)),
+        verify_nodes=np.int32(cfg.verify_nodes), verify_check=f(cfg.verify_check),
+        verify_fail_nodes=f(cfg.verify_fail * cfg.verify_nodes), init_check=f(cfg.init_check),
+        init_same_xy=f(0.5 * cfg.csm_xy_step),
+        init_same_yaw=f(0.5 * math.radians(cfg.csm_yaw_step_deg)),
+        offer_check=f(cfg.offer_check), local_map_p=f(cfg.local_map_p),
+        local_map_min_nodes=f(cfg.local_map_min_nodes),
+        local_map_taps=(taps / taps.max()).astype(f), csm_offsets=csm,
+        wide_offsets=csm if wide is None else wide,
+        half_offsets=offsets(cfg.csm_xy_step / 2, cfg.csm_xy_step / 2,
+                             cfg.csm_yaw_step_deg / 2, cfg.csm_yaw_step_deg / 2),
+        fine_offsets=offsets(n_ref * cfg.csm_xy_step, cfg.csm_xy_step,
+                             n_ryaw * cfg.csm_yaw_step_deg, cfg.csm_yaw_step_deg))
+    return kernel, params
 
 
 def load_config(config: Any, **overrides: Any) -> GBLConfig:

@@ -15,8 +15,64 @@ import numpy as np
 from .. import se2
 from ..errors import ParameterError
 from ..maps.field import Field, sample
-from .config import GBLConfig
+from .config import GBLConfig, GBLKernel, GBLParams
 from .residuals import _move
+
+
+class GBLMaps(NamedTuple):
+    """The maps the tracker reads, a pytree argument of the compiled program (a new map of
+    the same size runs the same program): the scored ``field``, its max-filtered copies for
+    the correlative search (``csm``) and the global search (``coarse``), the global search's
+    grid poses over the free space (padded to a multiple of :data:`GLOBAL_BUCKET`, ``global_ok``
+    marks the real ones) and half the local map's side (m)."""
+
+    field: Field
+    csm: Field
+    coarse: Field
+    global_poses: Any     # (G, 3)
+    global_ok: Any        # (G,) bool
+    local_half: Any       # ()
+
+
+#: The global search's grid poses are padded to a multiple of this, so maps of one size
+#: whose free space differs share one compiled program.
+GLOBAL_BUCKET = 4096
+
+
+def prepare_maps(field: Field, cfg: GBLConfig, mode: str = "probability") -> GBLMaps:
+    """The :class:`GBLMaps` of ``field`` for ``cfg`` (numpy, once per map): the correlative
+    search scores on a copy max-filtered over one search step (a wider basin), the global
+    search on one filtered over its grid step, at poses on a ``reloc_xy`` grid over the free
+    space times ``reloc_yaw_deg`` yaws."""
+    if mode not in ("probability", "distance"):
+        raise ParameterError(f"mode must be 'probability' or 'distance', got {mode!r}")
+    vals = np.asarray(field.values)
+    res = float(field.resolution)
+    filt = cv2.dilate if mode == "probability" else cv2.erode
+    k = 2 * int(round(cfg.csm_xy_step / res)) + 1
+    csm_field = field._replace(values=jnp.asarray(filt(vals, np.ones((k, k), np.uint8))))
+    free = (vals < 0.3) if mode == "probability" else (vals > 0.3)
+    step_cells = max(1, int(round(cfg.reloc_xy / res)))
+    rr, cc = np.nonzero(free[::step_cells, ::step_cells])
+    rr, cc = rr * step_cells, cc * step_cells
+    if len(rr) == 0:
+        rr, cc = np.nonzero(free)
+    ox, oy = float(field.origin[0]), float(field.origin[1])
+    cand_xy = np.c_[ox + (cc + 0.5) * res, oy + (rr + 0.5) * res]
+    yaws = np.radians(np.arange(-180.0, 180.0, cfg.reloc_yaw_deg))
+    gxy = np.repeat(cand_xy, len(yaws), axis=0)
+    poses = np.c_[gxy, np.tile(yaws, len(cand_xy))].astype(np.float32)
+    n = len(poses)
+    if n == 0:
+        raise ParameterError("the map has no free cell to search for the robot in")
+    m = -(-n // GLOBAL_BUCKET) * GLOBAL_BUCKET
+    ok = np.arange(m) < n
+    poses = np.concatenate([poses, np.repeat(poses[-1:], m - n, 0)])
+    kc = 2 * step_cells + 1
+    coarse = field._replace(values=jnp.asarray(filt(vals, np.ones((kc, kc), np.uint8))))
+    half = np.float32(0.5 * int(cfg.local_map_cells) * res)
+    return GBLMaps(field, csm_field, coarse, jnp.asarray(poses), jnp.asarray(ok),
+                   jnp.asarray(half))
 
 
 class Matching(NamedTuple):
@@ -36,36 +92,15 @@ class Matching(NamedTuple):
     window_search: Any
 
 
-def _offsets(xy_half, xy_step, yaw_half_deg, yaw_step_deg):
-    n_xy = int(round(xy_half / xy_step))
-    xy = np.arange(-n_xy, n_xy + 1) * xy_step
-    n_yaw = int(round(yaw_half_deg / yaw_step_deg))
-    yaw = np.radians(np.arange(-n_yaw, n_yaw + 1) * yaw_step_deg)
-    gx, gy, gyaw = np.meshgrid(xy, xy, yaw, indexing="ij")
-    return jnp.asarray(np.c_[gx.ravel(), gy.ravel(), gyaw.ravel()], jnp.float32)
-
-
-def build_matching(field: Field, cfg: GBLConfig, mode: str) -> Matching:
-    """The scan matchers on ``field`` (closures over it and ``cfg``), see :class:`Matching`."""
-    if mode not in ("probability", "distance"):
-        raise ParameterError(f"mode must be 'probability' or 'distance', got {mode!r}")
-    K = cfg.window
-    # The correlative matcher scores candidates on a max-filtered field (a wider basin).
-    k = 2 * int(round(cfg.csm_xy_step / float(field.resolution))) + 1
-    vals = np.asarray(field.values)
-    maxed = cv2.dilate(vals, np.ones((k, k), np.uint8)) if mode == "probability" else \
-        cv2.erode(vals, np.ones((k, k), np.uint8))
-    csm_field = field._replace(values=jnp.asarray(maxed))
-    candidates = _offsets(cfg.csm_xy, cfg.csm_xy_step, cfg.csm_yaw_deg, cfg.csm_yaw_step_deg)
-    if cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0:
-        wide = _offsets(cfg.init_search_xy, cfg.csm_xy_step, cfg.init_search_yaw_deg,
-                        cfg.csm_yaw_step_deg)
-    else:
-        wide = candidates
+def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
+    """The scan matchers on ``maps`` (called while tracing: the maps and the numbers ``p``
+    are traced), see :class:`Matching`."""
+    mode, field, csm_field = k.mode, maps.field, maps.csm
+    candidates, wide = p.csm_offsets, p.wide_offsets
 
     def score(f, pose, pts, valid):
         v = sample(f, _move(pose, pts))
-        s = v if mode == "probability" else jnp.exp(-0.5 * (v / cfg.sigma_d) ** 2)
+        s = v if mode == "probability" else jnp.exp(-0.5 * (v / p.sigma_d) ** 2)
         return jnp.sum(jnp.where(valid, s, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
 
     def local_score(f, local, pose, pts, valid):
@@ -85,8 +120,7 @@ def build_matching(field: Field, cfg: GBLConfig, mode: str) -> Matching:
 
     # Two levels: every candidate scored with a subset of the points on the max-filtered
     # field, then the half-step neighbourhood of the best with all points on the map itself.
-    half = _offsets(cfg.csm_xy_step / 2, cfg.csm_xy_step / 2, cfg.csm_yaw_step_deg / 2,
-                    cfg.csm_yaw_step_deg / 2)
+    half = p.half_offsets
 
     def _subset(pts, valid, n):
         b = pts.shape[0]
@@ -96,9 +130,9 @@ def build_matching(field: Field, cfg: GBLConfig, mode: str) -> Matching:
         return pts[sub], valid[sub]
 
     def correlative(pred, pts, valid, local=None):
-        ps, vs = _subset(pts, valid, cfg.csm_points)
+        ps, vs = _subset(pts, valid, k.csm_points)
         coarse = _search(candidates, pred, ps, vs, local)
-        if not cfg.csm_refine:
+        if not k.csm_refine:
             return coarse
         poses = se2.compose(coarse[None], half)
         if local is None:
@@ -111,43 +145,23 @@ def build_matching(field: Field, cfg: GBLConfig, mode: str) -> Matching:
     def wide_correlative(pred, pts, valid):
         # A start's uncertainty: many candidates, so a subset of the points.
         b = pts.shape[0]
-        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(cfg.reloc_points, b)).round().astype(int)))
+        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(k.reloc_points, b)).round().astype(int)))
         return _search(wide, pred, pts[sub], valid[sub])
 
-    # Global search: poses on a grid over the free space x yaws, scored coarsely on a strongly
-    # max-filtered field with a subset of the points; the best are refined by the correlative
-    # matcher on the usual window.
-    free = (vals < 0.3) if mode == "probability" else (vals > 0.3)
-    step_cells = max(1, int(round(cfg.reloc_xy / float(field.resolution))))
-    rr, cc = np.nonzero(free[::step_cells, ::step_cells])
-    rr, cc = rr * step_cells, cc * step_cells
-    if len(rr) == 0:
-        rr, cc = np.nonzero(free)
-    ox, oy = float(field.origin[0]), float(field.origin[1])
-    res = float(field.resolution)
-    cand_xy = np.c_[ox + (cc + 0.5) * res, oy + (rr + 0.5) * res]
-    yaws = np.radians(np.arange(-180.0, 180.0, cfg.reloc_yaw_deg))
-    gxy = np.repeat(cand_xy, len(yaws), axis=0)
-    global_cands = jnp.asarray(np.c_[gxy, np.tile(yaws, len(cand_xy))], jnp.float32)
-    kc = 2 * step_cells + 1
-    coarse_vals = cv2.dilate(vals, np.ones((kc, kc), np.uint8)) if mode == "probability" else \
-        cv2.erode(vals, np.ones((kc, kc), np.uint8))
-    coarse_field = field._replace(values=jnp.asarray(coarse_vals))
-    n_ref = int(round(cfg.reloc_xy / cfg.csm_xy_step / 2))
-    rxy = np.arange(-n_ref, n_ref + 1) * cfg.csm_xy_step
-    n_ryaw = int(round(cfg.reloc_yaw_deg / 2 / cfg.csm_yaw_step_deg))
-    ryaw = np.radians(np.arange(-n_ryaw, n_ryaw + 1) * cfg.csm_yaw_step_deg)
-    fx, fy, fyaw = np.meshgrid(rxy, rxy, ryaw, indexing="ij")
-    fine_cands = jnp.asarray(np.c_[fx.ravel(), fy.ravel(), fyaw.ravel()], jnp.float32)
-    top = min(cfg.reloc_top, len(global_cands))
+    # Global search: poses on a grid over the free space x yaws (``maps.global_poses``),
+    # scored coarsely on a strongly max-filtered field with a subset of the points; the best
+    # are refined by the correlative matcher on the usual window.
+    global_cands, coarse_field, fine_cands = maps.global_poses, maps.coarse, p.fine_offsets
+    top = min(k.reloc_top, global_cands.shape[0])
 
     def global_candidates(pts, valid):
         """(reloc_top, 3) poses: the best grid poses over the whole map for one scan (coarse,
         a subset of the points), each refined by the correlative matcher."""
         b = pts.shape[0]
-        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(cfg.reloc_points, b)).round().astype(int)))
+        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(k.reloc_points, b)).round().astype(int)))
         ps, vs = pts[sub], valid[sub]
         coarse = jax.vmap(lambda q: score(coarse_field, q, ps, vs))(global_cands)
+        coarse = jnp.where(maps.global_ok, coarse, -jnp.inf)
         _, best = jax.lax.top_k(coarse, top)
 
         def refine(q):
@@ -162,7 +176,7 @@ def build_matching(field: Field, cfg: GBLConfig, mode: str) -> Matching:
         scores = jax.vmap(lambda q: score(field, q, pts, valid))(poses)
         return poses[jnp.argmax(scores)]
 
-    M = min(int(cfg.reloc_window), K)
+    M = k.reloc_window
 
     def window_score(pose, wpts, wv, wo):
         """Mean score of the newest ``reloc_window`` node scans of the ring (``wpts`` (K, P,
@@ -171,7 +185,7 @@ def build_matching(field: Field, cfg: GBLConfig, mode: str) -> Matching:
         rel = se2.between(wo[-1][None], wo[-M:])                                # (M, 3)
         poses = se2.compose(jnp.broadcast_to(pose, rel.shape), rel)
         v = sample(field, _move(poses, wpts[-M:]))                              # (M, P)
-        sv = v if mode == "probability" else jnp.exp(-0.5 * (v / cfg.sigma_d) ** 2)
+        sv = v if mode == "probability" else jnp.exp(-0.5 * (v / p.sigma_d) ** 2)
         use = wv[-M:]
         return jnp.sum(jnp.where(use, sv, 0.0)) / jnp.maximum(jnp.sum(use), 1)
 

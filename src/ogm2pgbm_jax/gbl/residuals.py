@@ -9,9 +9,10 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 
+from .. import se2
 from ..errors import ParameterError
 from ..maps.field import Field, sample
-from .config import GBLConfig
+from .config import GBLParams
 
 
 def probability_field(pgbm: Any, blur_cells: float = 1.0, unknown: float = 0.1) -> Field:
@@ -65,35 +66,31 @@ def scan_points(ranges: np.ndarray, angles: np.ndarray, range_min: float, range_
 
 
 def _move(pose, pts):
-    c, s = jnp.cos(pose[..., 2:3]), jnp.sin(pose[..., 2:3])
-    x = pose[..., 0:1] + c * pts[..., 0] - s * pts[..., 1]
-    y = pose[..., 1:2] + s * pts[..., 0] + c * pts[..., 1]
-    return jnp.stack([x, y], -1)
+    """Scan points (..., P, 2) of the poses (..., 3) in the map frame."""
+    return se2.transform_points(pose, pts)
 
 
-def _scan_residual(field: Field, mode: str, poses, pts, valid, cfg: GBLConfig):
+def _scan_residual(field: Field, mode: str, poses, pts, valid, p: GBLParams):
     v = sample(field, _move(poses, pts))
-    r = (1.0 - v) / cfg.sigma_p if mode == "probability" else v / cfg.sigma_d
+    r = (1.0 - v) / p.sigma_p if mode == "probability" else v / p.sigma_d
     return jnp.where(valid, r, 0.0)
 
 
-def _local_residual(field: Field, local: Field, pose, pts, valid, cfg: GBLConfig):
+def _local_residual(field: Field, local: Field, pose, pts, valid, p: GBLParams):
     """The newest node's scan residual on the prior map *or* the local map of the window's
     older scans, whichever explains a point better."""
     xy = _move(pose[None], pts[None])[0]
     v = jnp.maximum(sample(field, xy), sample(local, xy))
-    return jnp.where(valid, (1.0 - v) / cfg.sigma_p, 0.0)
+    return jnp.where(valid, (1.0 - v) / p.sigma_p, 0.0)
 
 
-def _odom_residual(a, b, meas, cfg: GBLConfig):
-    ca, sa = jnp.cos(a[:, 2]), jnp.sin(a[:, 2])
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    rel = jnp.stack([ca * dx + sa * dy, -sa * dx + ca * dy], -1)
+def _odom_residual(a, b, meas, p: GBLParams, yaw_per_m: bool):
+    rel = se2.relative_position(a, b)
     dist = jnp.hypot(meas[:, 0], meas[:, 1])
-    s_xy = cfg.odom_sigma_xy[0] + cfg.odom_sigma_xy[1] * dist
-    s_yaw = cfg.odom_sigma_yaw[0] + cfg.odom_sigma_yaw[1] * jnp.abs(meas[:, 2])
-    if cfg.odom_sigma_yaw_per_m:
-        s_yaw = s_yaw + cfg.odom_sigma_yaw_per_m * dist
+    s_xy = p.odom_sigma_xy[0] + p.odom_sigma_xy[1] * dist
+    s_yaw = p.odom_sigma_yaw[0] + p.odom_sigma_yaw[1] * jnp.abs(meas[:, 2])
+    if yaw_per_m:
+        s_yaw = s_yaw + p.odom_sigma_yaw_per_m * dist
     r_xy = (rel - meas[:, :2]) / s_xy[:, None]
     r_yaw = jnp.sin(b[:, 2] - a[:, 2] - meas[:, 2]) / s_yaw
     return jnp.concatenate([r_xy, r_yaw[:, None]], -1)

@@ -37,6 +37,7 @@ import numpy as np
 
 from .. import se2
 from ..errors import MapError, ParameterError
+from ..localize.seeds import seed_indices
 from .config import GBLConfig
 from .residuals import probability_field, scan_points
 from .tracker import make_batch_tracker, node_schedule
@@ -110,6 +111,9 @@ def _trim(out, n: int):
 
 
 def _tracker(pgbm: Any, cfg: GBLConfig, mode: str, grid: Any):
+    """:func:`~.tracker.track_batch` bound to ``pgbm``'s prepared maps and ``cfg``.  The
+    prepared maps (numpy work) are kept for the last few maps; the compiled program is
+    shared by every map of the same size and every config of the same kernel."""
     key = (id(pgbm), id(grid) if mode == "distance" else None, cfg, mode)
     hit = _CACHE.get(key)
     if hit is not None and hit[0] is pgbm:
@@ -226,15 +230,17 @@ def _on_nodes(values, idx, sched, fill):
     return np.where(on[None], v, np.asarray(fill, v.dtype)), on
 
 
-def perturbed_starts(key: jax.Array, pose: Any, num_starts: int,
+def perturbed_starts(key: jax.Array, pose: Any, num_starts: Any,
                      perturbation: tuple[float, float]) -> np.ndarray:
-    """(S, 3) starts around ``pose``: start 0 is ``pose``; start ``i > 0`` is moved exactly
-    ``perturbation[0]`` metres in a uniformly random direction of the map frame and turned
-    by exactly ``perturbation[1]`` radians to a random side (yaw wrapped)."""
+    """(S, 3) starts around ``pose``, one per start index of ``num_starts`` (a count ``n``:
+    starts ``0 .. n-1``, or the indices themselves, as seeds are): start 0 is ``pose``;
+    start ``i > 0`` is moved exactly ``perturbation[0]`` metres in a uniformly random
+    direction of the map frame and turned by exactly ``perturbation[1]`` radians to a random
+    side (yaw wrapped).  Start ``i`` depends on ``key`` and ``i`` only (element ``i`` of
+    JAX's partitionable threefry draws), so any subset of the starts is those rows of the
+    whole set."""
     truth0 = np.asarray(pose, np.float64).reshape(3)
-    if isinstance(num_starts, bool) or not isinstance(num_starts, (int, np.integer)) \
-            or num_starts < 1:
-        raise ParameterError(f"num_starts must be a positive integer, got {num_starts!r}")
+    idx = seed_indices(num_starts, "num_starts")
     try:
         dxy, dyaw = (float(v) for v in perturbation)
     except (TypeError, ValueError):
@@ -242,19 +248,20 @@ def perturbed_starts(key: jax.Array, pose: Any, num_starts: int,
             from None
     if not (math.isfinite(dxy) and math.isfinite(dyaw)) or dxy < 0 or dyaw < 0:
         raise ParameterError(f"perturbation must be two finite numbers >= 0, got {perturbation!r}")
+    n = int(idx.max()) + 1
     k1, k2 = jax.random.split(key)
-    theta = np.asarray(jax.random.uniform(k1, (num_starts,), minval=-np.pi, maxval=np.pi), np.float64)
-    sign = np.asarray(jax.random.rademacher(k2, (num_starts,)), np.float64)
+    theta = np.asarray(jax.random.uniform(k1, (n,), minval=-np.pi, maxval=np.pi), np.float64)
+    sign = np.asarray(jax.random.rademacher(k2, (n,)), np.float64)
     off = np.c_[dxy * np.cos(theta), dxy * np.sin(theta), dyaw * sign]
     off[0] = 0.0
     out = truth0[None] + off
     yaw = out[:, 2]
     out[:, 2] = np.where((yaw >= -np.pi) & (yaw < np.pi), yaw, se2.wrap_angle(yaw))
     out[0] = truth0
-    return out
+    return out[idx]
 
 
-def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
+def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: Any = 30,
             perturbation: tuple[float, float] = (0.3, np.deg2rad(10.0)),
             config: Any = None, grid: Any = None, initial_pose: Any = None,
             mode: str = "probability", convert_lidar: bool = False, starts: Any = None):
@@ -265,9 +272,11 @@ def run_gbl(key: jax.Array, pgbm: Any, sequence: Any, *, num_starts: int = 30,
         pgbm: the :class:`~ogm2pgbm_jax.pgbm.model.PoseGraphMap` to localize on.
         sequence: a sim :class:`~ogm2pgbm_jax.sim.sequence.Sequence` (or anything
             :func:`~ogm2pgbm_jax.filters.sequence_arrays` reads).
-        num_starts: S runs.  Start 0 is ``initial_pose`` itself (unperturbed); start ``i > 0``
-            is moved by exactly ``perturbation[0]`` metres in a uniformly random direction and
-            turned by ``+-perturbation[1]`` radians (random sign), drawn from ``key``.
+        num_starts: S runs: a count (starts ``0 .. S-1``) or a list of start indices, like
+            seeds (:func:`perturbed_starts`: start ``i`` is the same in any subset).  Start 0
+            is ``initial_pose`` itself (unperturbed); start ``i > 0`` is moved by exactly
+            ``perturbation[0]`` metres in a uniformly random direction and turned by
+            ``+-perturbation[1]`` radians (random sign), drawn from ``key``.
         perturbation: (metres, radians).
         config: :class:`~.tracker.GBLConfig`, a dict, a YAML file or a built-in name (``"gbl"``).
         grid: the occupancy grid the sequence's map frame is: checked against the PGBM's map

@@ -43,11 +43,15 @@ enter it); the newest node's points (in the correlative search and in LM) score 
 whichever of the prior map and the local map explains them better, so furniture and clutter
 that the BIM lacks help instead of hurt.
 
-One node step (``_kernel``) does all of it for many starts at once; :func:`make_batch_tracker`
-scans it over the node scans only (the motion filter reads the odometry, so the schedule is
-shared; :func:`node_schedule`) and keeps the global search out of ``vmap`` (see there);
-:func:`ogm2pgbm_jax.gbl.run_gbl` drives it.  :func:`make_tracker` scans the same step over
-every scan of one start, the motion filter deciding online.
+One node step (``_bind``) does all of it for many starts at once, shaped like the filters'
+kernels: a static :class:`~.config.GBLKernel` (sizes, which parts run), the maps as a pytree
+argument (:class:`~.matching.GBLMaps`) and every number traced (:class:`~.config.GBLParams`),
+so a new map of the same size or a tuned number runs the same compiled program.
+:func:`track_batch` scans it over the node scans only (the motion filter reads the odometry,
+so the schedule is shared; :func:`node_schedule`) and keeps the global search out of ``vmap``
+(see there); :func:`ogm2pgbm_jax.gbl.run_gbl` drives it.  :func:`track_online` scans the same
+step over every scan of one start, the motion filter deciding online.
+:func:`make_batch_tracker` / :func:`make_tracker` bind both to a field and a config.
 
 Everything is fixed-shape (the window is a ring of ``window`` slots with a validity mask), so
 one compiled function tracks any sequence of the same shape.
@@ -56,6 +60,7 @@ one compiled function tracks any sequence of the same shape.
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -64,8 +69,8 @@ import numpy as np
 
 from .. import se2
 from ..maps.field import Field
-from .config import GBLConfig, load_config
-from .matching import build_matching
+from .config import GBLConfig, GBLKernel, GBLParams, load_config, split_config
+from .matching import GBLMaps, build_matching, prepare_maps
 from .residuals import probability_field, scan_points
 from .window import build_window
 
@@ -83,71 +88,23 @@ class TrackInfo(NamedTuple):
 
 
 class _Parts(NamedTuple):
-    """The tracker's building blocks (closures over the map), shared by both trackers."""
+    """The tracker's building blocks (closures over the traced maps and numbers)."""
 
     score: Any
     correlative: Any
     wide_correlative: Any
     global_search: Any
     solve: Any
-    K: int
     local_map: Any
     window_score: Any
     window_search: Any
 
 
-def _build(field: Field, cfg: GBLConfig, mode: str) -> _Parts:
-    m = build_matching(field, cfg, mode)
-    w = build_window(field, cfg, mode)
+def _build(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> _Parts:
+    m = build_matching(maps, k, p)
+    w = build_window(maps, k, p)
     return _Parts(m.score, m.correlative, m.wide_correlative, m.global_search, w.solve,
-                  cfg.window, w.local_map, m.window_score, m.window_search)
-
-
-def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
-    """A jitted ``track(init_pose (3,), points (T, P, 2), valid (T, P), odom (T, 3)) ->
-    (poses (T, 3), TrackInfo)`` for one start over every scan, as it would run online.
-
-    It is the batched tracker's node step (:func:`make_batch_tracker`, every feature: the
-    wide start search, the local map, verified relocalization) for one start, with the motion
-    filter of :func:`node_schedule` deciding scan by scan (in float32) which scans become
-    nodes; between nodes the pose is the last node's estimate moved by the odometry.
-    """
-    init, _, real_step = _kernel(field, cfg, mode)
-    lim = math.radians(cfg.node_angle_deg)
-    nan = jnp.float32(jnp.nan)
-
-    def scan_step(c, inp):
-        carry, ref, est, first = c
-        pts, valid, odom = inp
-        d = se2.between(ref, odom)
-        is_node = first | (jnp.hypot(d[0], d[1]) > cfg.node_distance) | (jnp.abs(d[2]) > lim)
-
-        def node(_):
-            carry2, (e, _, bi) = real_step(carry, (pts, valid, odom, None, None, None, None,
-                                                    None))
-            return (carry2, odom, e[0]), (e[0], bi.score[0], bi.cost[0], bi.iterations[0],
-                                          bi.relocalized[0])
-
-        def between_nodes(_):
-            pred = se2.compose(est, se2.between(ref, odom))
-            return (carry, ref, est), (pred, nan, jnp.float32(0.0), jnp.int32(0),
-                                       jnp.asarray(False))
-
-        (carry, ref, est), (pose, sc, cost, its, rel) = jax.lax.cond(
-            is_node, node, between_nodes, None)
-        return (carry, ref, est, jnp.asarray(False)), (pose, TrackInfo(is_node, sc, cost, its,
-                                                                       rel))
-
-    @jax.jit
-    def track(init_pose, points, valid, odom):
-        q = jnp.asarray(init_pose, jnp.float32).reshape(1, 3)
-        odom = jnp.asarray(odom, jnp.float32)
-        carry = init(q, points[0], valid[0], odom[0])
-        c0 = (carry, odom[0], q[0], jnp.asarray(True))
-        _, (poses, info) = jax.lax.scan(scan_step, c0, (points, valid, odom))
-        return poses, info
-
-    return track
+                  w.local_map, m.window_score, m.window_search)
 
 
 class BatchInfo(NamedTuple):
@@ -177,6 +134,15 @@ def node_schedule(odom: np.ndarray, cfg: GBLConfig) -> np.ndarray:
     return np.asarray(out, np.int64)
 
 
+class Ring(NamedTuple):
+    """The newest ``window`` node scans, shared by every start (oldest first)."""
+
+    points: Any       # (K, P, 2)
+    valid: Any        # (K, P)
+    odom: Any         # (K, 3) their odometry poses
+    last_odom: Any    # (3,) the newest node's odometry pose
+
+
 class Track(NamedTuple):
     """One start's window in the batched tracker (a leading start axis when batched)."""
 
@@ -203,17 +169,28 @@ class Candidate(NamedTuple):
     is_offer: Any     # () bool, offered from outside (counted as a relocalization)
 
 
-def _kernel(field: Field, cfg: GBLConfig, mode: str):
-    """The batched tracker's node step on ``field``: ``(init, step, real_step)``, where
-    ``init(init_poses, points0, valid0, odom0)`` gives the scan carry, ``real_step(carry,
-    (pts, valid, odom, override, hold, wide, offer, offered))`` adds one node for every start
-    (the inputs after ``odom`` may be None) and ``step`` is ``real_step`` with an ``active``
-    flag last (padding nodes leave the carry alone).  :func:`make_batch_tracker` scans it
-    over the node scans, :func:`make_tracker` over every scan of one start."""
-    parts = _build(field, cfg, mode)
-    K = parts.K
-    init_sigma = jnp.asarray(cfg.init_sigma, jnp.float32)
-    prior_sigma = jnp.asarray(cfg.prior_sigma, jnp.float32)
+class Carry(NamedTuple):
+    """The tracker's state between nodes: every start's :class:`Track` and
+    :class:`Candidate` (a leading start axis) and the shared :class:`Ring` of scans."""
+
+    track: Track
+    candidate: Candidate
+    ring: Ring
+
+
+def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
+    """The node step of kernel ``k`` on ``maps`` with the numbers ``p`` (called while
+    tracing): ``(init, step, real_step)``, where ``init(init_poses, points0, valid0,
+    odom0)`` gives the :class:`Carry`, ``real_step(carry, (pts, valid, odom, override, hold,
+    wide, offer, offered))`` adds one node for every start (the inputs after ``odom`` may be
+    None) and ``step`` is ``real_step`` with an ``active`` flag last (padding nodes leave the
+    carry alone).  :func:`track_batch` scans it over the node scans, :func:`track_online`
+    over every scan of one start."""
+    parts = _build(maps, k, p)
+    field = maps.field
+    K = k.window
+    init_sigma = p.init_sigma
+    prior_sigma = p.prior_sigma
 
     def one_start(st, shared, new_shared, inp):
         win_pose, slot_ok, prior, psig, last_pose, typical, bad = st
@@ -222,32 +199,32 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
         pts, valid, odom = inp
         pred = se2.compose(last_pose, se2.between(last_odom, odom))
         local = None
-        if cfg.local_map and mode == "probability":
+        if k.local_map:
             # The older nodes: slots 1.. of the old window, slots 0..K-2 of the new one.
             old_ok = jnp.concatenate([slot_ok[1:], jnp.zeros(1, bool)])
             local = parts.local_map(jnp.concatenate([win_pose[1:], pred[None]]), wpts,
                                     wv & old_ok[:, None], pred)
-        if cfg.csm and local is not None:
+        if k.csm and local is not None:
             guess = parts.correlative(pred, pts, valid, local)
         else:
-            guess = parts.correlative(pred, pts, valid) if cfg.csm else pred
+            guess = parts.correlative(pred, pts, valid) if k.csm else pred
         leaving = slot_ok[0] & slot_ok.all()
         new_prior = jnp.where(leaving, win_pose[1], prior)
         new_psig = jnp.where(leaving, prior_sigma, psig)
         wp = jnp.concatenate([win_pose[1:], guess[None]])
         ok = jnp.concatenate([slot_ok[1:], jnp.ones(1, bool)])
-        if cfg.covariance:
+        if k.covariance:
             sol, info, cov = parts.solve(wp, wpts, wv, wo, ok, new_prior, new_psig, True, local)
         else:
             sol, info = parts.solve(wp, wpts, wv, wo, ok, new_prior, new_psig, False, local)
             cov = jnp.zeros((3, 3), jnp.float32)
         est = sol[-1]
         sc = parts.score(field, est, pts, valid)
-        failed = sc < cfg.fail_ratio * typical
+        failed = sc < p.fail_ratio * typical
         new_bad = jnp.where(failed, bad + 1, 0)
         new_typical = jnp.where(jnp.isnan(typical), sc,
                                 jnp.where(failed, typical,
-                                          cfg.score_memory * typical + (1 - cfg.score_memory) * sc))
+                                          p.score_memory * typical + p.score_keep * sc))
         st2 = Track(sol, ok, new_prior, new_psig, est, new_typical, new_bad)
         return st2, (est, cov.astype(jnp.float32), sc.astype(jnp.float32),
                      info.cost.astype(jnp.float32), info.iterations.astype(jnp.int32))
@@ -275,21 +252,21 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
         return carry, (jnp.zeros((s, 3), jnp.float32), jnp.zeros((s, 3, 3), jnp.float32),
                        BatchInfo(z, z, jnp.zeros(s, jnp.int32), jnp.zeros(s, bool)))
 
-    same_xy, same_yaw = cfg.reloc_same_xy, math.radians(cfg.reloc_same_yaw_deg)
+    same_xy, same_yaw = p.same_xy, p.same_yaw
 
     def real_step(carry, inp):
         states, hyp, shared = carry
         pts, valid, odom, over, hold, wide, offer, offered = inp
         inp = (pts, valid, odom)
         wpts, wv, wo, last_odom = shared
-        new_shared = (jnp.concatenate([wpts[1:], pts[None]]),
-                      jnp.concatenate([wv[1:], valid[None]]),
-                      jnp.concatenate([wo[1:], odom[None]]), odom)
+        new_shared = Ring(jnp.concatenate([wpts[1:], pts[None]]),
+                          jnp.concatenate([wv[1:], valid[None]]),
+                          jnp.concatenate([wo[1:], odom[None]]), odom)
         ring = new_shared[:3]
         if over is not None:
             def widen(o):
                 o = jax.vmap(lambda q: parts.wide_correlative(q, pts, valid))(o)
-                if cfg.handoff_check <= 0:
+                if not k.handoff_check:
                     return o
                 # A hand-off pose is checked against the global search: a global filter can
                 # be confident in a look-alike place; when the best pose over the whole map
@@ -297,7 +274,7 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
                 # odometry) ``handoff_check`` times better, the start begins there.
                 g, sg = parts.window_search(*ring)
                 so = jax.vmap(lambda q: parts.window_score(q, *ring))(o)
-                return jnp.where((sg > cfg.handoff_check * so)[:, None], g[None], o)
+                return jnp.where((sg > p.handoff_check * so)[:, None], g[None], o)
 
             o = jax.lax.cond(wide.any(), widen, lambda o: o, over)
             o = jnp.where(wide[:, None], o, over)
@@ -307,7 +284,7 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
         cand, on, age, csum, msum, mfail, need, is_reloc, is_offer = hyp
-        if cfg.verify_nodes > 0:
+        if k.verify:
             # The candidates tracked side by side: the same node, their own windows.
             def verify(args):
                 cand, on, age, csum, msum, mfail = args
@@ -320,8 +297,8 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
                 # The tracked pose's own failures meanwhile: after a kidnapping it keeps
                 # failing, after a false alarm it recovers once the clutter is behind.
                 mfail = jnp.where(on & (states.bad > 0), mfail + 1, mfail)
-                done = on & (age >= cfg.verify_nodes)
-                still = ~is_reloc | (mfail >= cfg.verify_fail * cfg.verify_nodes)
+                done = on & (age >= p.verify_nodes)
+                still = ~is_reloc | (mfail >= p.verify_fail_nodes)
                 win = done & (csum > need * msum) & still
                 return (cand, on & ~done, age, csum, msum, mfail), win, (c_est, c_cov, c_sc,
                                                                          c_cost, c_its)
@@ -340,7 +317,7 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
             its = jnp.where(win, c_its, its)
             reloc = win & (is_reloc | is_offer)
             is_offer = is_offer & on
-        if offer is not None and cfg.verify_nodes > 0 and cfg.offer_check > 0:
+        if offer is not None and k.offers:
             # A pose offered from outside (GMCL after the hand-off) at another place starts a
             # candidate where none is under way (see ``GBLConfig.offer_check``).
             d = se2.between(est, offer)
@@ -356,12 +333,12 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
             on, age, csum, msum, mfail = (on | take, jnp.where(take, 0, age),
                                           jnp.where(take, z, csum), jnp.where(take, z, msum),
                                           jnp.where(take, 0, mfail))
-            need = jnp.where(take, jnp.float32(cfg.offer_check), need)
+            need = jnp.where(take, p.offer_check, need)
             is_reloc, is_offer = is_reloc & ~take, is_offer | take
         hyp = Candidate(cand, on, age, csum, msum, mfail, need, is_reloc, is_offer)
-        if cfg.relocalize:
+        if k.relocalize:
             # A lost start (with no candidate under way) searches the whole map.
-            lost = (states.bad >= cfg.fail_nodes) & ~hyp.on
+            lost = (states.bad >= p.fail_nodes) & ~hyp.on
 
             def reset(args):
                 states, est, sc, hyp, _ = args
@@ -375,19 +352,19 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
                 # tracked pose then stays, and the failure count starts over).
                 d = se2.between(est, jnp.broadcast_to(pose, est.shape))
                 other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
-                accept = lost & other & (sg > cfg.reloc_check * st_)
+                accept = lost & other & (sg > p.reloc_check * st_)
                 new_st = Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
                                prior_sigma, pose, sc2, jnp.int32(0))
                 pick = lambda m, a, b: jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)),
                                                  b[None] if b.ndim < a.ndim else b, a)
                 states = states._replace(bad=jnp.where(lost, 0, states.bad).astype(jnp.int32))
-                if cfg.verify_nodes > 0:
+                if k.verify:
                     # ... which is then tracked beside it (see ``verify``).
                     cand = Track(*(pick(accept, a, b) for a, b in zip(cand, new_st)))
                     z = jnp.zeros_like(csum)
                     hyp = Candidate(cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
                                     jnp.where(accept, z, msum), jnp.where(accept, 0, mfail),
-                                    jnp.where(accept, jnp.float32(cfg.verify_check), need),
+                                    jnp.where(accept, p.verify_check, need),
                                     is_reloc | accept, is_offer & ~accept)
                     return states, est, sc, hyp, jnp.zeros_like(accept)
                 states = Track(*(pick(accept, a, b) for a, b in zip(states, new_st)))
@@ -396,89 +373,149 @@ def _kernel(field: Field, cfg: GBLConfig, mode: str):
             states, est, sc, hyp, jumped = jax.lax.cond(
                 lost.any(), reset, lambda a: a, (states, est, sc, hyp, jnp.zeros_like(lost)))
             reloc = reloc | jumped
-        return (states, hyp, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
+        return Carry(states, hyp, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
 
     def init(init_poses, points0, valid0, odom0):
         """The scan carry of ``init_poses`` (S, 3) before the first node (its scan
         ``points0``, ``valid0``, odometry ``odom0``): the starts, their candidates (the
         wide start search's poses, see ``init_check``) and the empty ring of scans."""
         s = init_poses.shape[0]
-        p = points0.shape[0]
+        n = points0.shape[0]
         init_poses = jnp.asarray(init_poses, jnp.float32)
         start = lambda q: Track(jnp.repeat(q[:, None], K, 1), jnp.zeros((s, K), bool), q,
                                 jnp.tile(init_sigma, (s, 1)), q,
                                 jnp.full(s, jnp.nan, jnp.float32), jnp.zeros(s, jnp.int32))
         cand, on = start(init_poses), jnp.zeros(s, bool)
-        if cfg.init_search_xy > 0 and cfg.init_search_yaw_deg > 0 and cfg.csm:
+        if k.init_search:
             searched = jax.vmap(lambda q: parts.wide_correlative(q, points0, valid0))(
                 init_poses)
-            if cfg.verify_nodes > 0:
+            if k.verify:
                 # The wide search's pose competes with the given start (``init_check``): one
                 # scan in clutter can favour a place beside the truth.
                 d = se2.between(init_poses, searched)
-                on = (jnp.hypot(d[:, 0], d[:, 1]) > 0.5 * cfg.csm_xy_step) | \
-                    (jnp.abs(d[:, 2]) > 0.5 * math.radians(cfg.csm_yaw_step_deg))
+                on = (jnp.hypot(d[:, 0], d[:, 1]) > p.init_same_xy) | \
+                    (jnp.abs(d[:, 2]) > p.init_same_yaw)
                 cand = start(searched)
             else:
                 init_poses = searched
         states = start(init_poses)
-        shared = (jnp.zeros((K, p, 2), jnp.float32), jnp.zeros((K, p), bool),
-                  jnp.tile(odom0, (K, 1)), odom0)
+        shared = Ring(jnp.zeros((K, n, 2), jnp.float32), jnp.zeros((K, n), bool),
+                      jnp.tile(odom0, (K, 1)), odom0)
         # The candidates (see ``verify``); at the start, the wide search's pose.
         z = jnp.zeros(s, jnp.float32)
         hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
-                        jnp.full(s, cfg.init_check, jnp.float32), jnp.zeros(s, bool),
+                        jnp.full(s, p.init_check, jnp.float32), jnp.zeros(s, bool),
                         jnp.zeros(s, bool))
-        return states, hyp, shared
+        return Carry(states, hyp, shared)
 
     return init, step, real_step
 
 
-def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
-    """Many starts along one sequence in one jitted call.
-
-    Returns ``track(init_poses (S, 3), points (N, P, 2), valid (N, P), odom (N, 3)) ->
-    (poses (S, N, 3), covariances (S, N, 3, 3), BatchInfo)`` over the **node scans only**
+@partial(jax.jit, static_argnames=("kernel",))
+def track_batch(kernel: GBLKernel, maps: GBLMaps, params: GBLParams, init_poses, points, valid,
+                odom, override=None, hold=None, wide=None, active=None, offer=None,
+                offered=None):
+    """Many starts along one sequence in one compiled call, over the **node scans only**
     (:func:`node_schedule`; the poses in between are the last node's estimate moved by the
-    odometry, see :func:`ogm2pgbm_jax.gbl.run.run_gbl`).
+    odometry, see :func:`ogm2pgbm_jax.gbl.run.run_gbl`): ``(poses (S, N, 3), covariances
+    (S, N, 3, 3), BatchInfo)``.
 
-    The scans' ring buffer is shared by the starts, the first node gets a wider correlative
-    search (``init_search_*``) and a prior of ``init_sigma``, and the global search runs
-    unbatched behind a ``lax.cond`` on "some start is lost" (its result depends on the scan
-    only), so batched tracking keeps relocalization at no cost while every start tracks.  Covariances (with
-    ``cfg.covariance``) are the Laplace approximation of the newest node's marginal in the
-    window; zeros otherwise.  A restart from ``override`` with ``wide`` (a hand-off) is
-    checked against the global search on that scan (``cfg.handoff_check``).
+    ``kernel`` is static (:func:`~.config.split_config`); ``maps`` (:func:`prepare_maps`)
+    and ``params`` are traced, so another map of the same size or other numbers run the
+    same program.  ``init_poses`` (S, 3); ``points`` (N, P, 2), ``valid`` (N, P), ``odom``
+    (N, 3) of the node scans.  The scans' ring is shared by the starts, the first node gets
+    the wider correlative search (``init_search_*``) and a prior of ``init_sigma``, and the
+    global search runs unbatched behind a ``lax.cond`` on "some start is lost" (its result
+    depends on the scans only), so batched tracking keeps relocalization at no cost while
+    every start tracks.  Covariances (``covariance``) are the Laplace approximation of the
+    newest node's marginal in the window; zeros otherwise.
+
+    ``override`` (S, N, 3), ``hold`` (S, N), ``wide`` (S, N) (all or none): where ``hold``,
+    the start restarts at that node from ``override`` (after the wide search where ``wide``,
+    checked against the global search, ``handoff_check``), as in the GMCL hand-off.
+    ``active`` (N,) bool: False marks padding nodes (at the end), which leave the state
+    alone (their outputs are zeros).  ``offer`` (S, N, 3) with ``offered`` (S, N) bool:
+    poses offered as candidates at those nodes (``offer_check``).
     """
-    init, step, _ = _kernel(field, cfg, mode)
-
-    @jax.jit
-    def track(init_poses, points, valid, odom, override=None, hold=None, wide=None,
-              active=None, offer=None, offered=None):
-        """``override`` (S, N, 3), ``hold`` (S, N), ``wide`` (S, N) (all or none): where
-        ``hold``, the start restarts at that node from ``override`` (after the wide search
-        where ``wide``), as in the GMCL hand-off.  ``active`` (N,) bool: False marks padding
-        nodes (at the end), which leave the state alone (their outputs are zeros).
-        ``offer`` (S, N, 3) with ``offered`` (S, N) bool: poses offered as candidates at
-        those nodes (``GBLConfig.offer_check``)."""
-        carry = init(init_poses, points[0], valid[0], odom[0])
-        act = None if active is None else jnp.asarray(active, bool)
-        sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
-        if override is None:
-            xs = (points, valid, odom, None, None, None)
-        else:
-            xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide))
-        if offer is None:
-            xs = xs + (None, None, act)
-        else:
-            xs = xs + (sw0(offer).astype(jnp.float32), sw0(offered), act)
-        _, (est, cov, info) = jax.lax.scan(step, carry, xs)
-        sw = lambda a: jnp.swapaxes(a, 0, 1)
-        return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)
-
-    return track
+    init, step, _ = _bind(kernel, maps, params)
+    carry = init(init_poses, points[0], valid[0], odom[0])
+    act = None if active is None else jnp.asarray(active, bool)
+    sw0 = lambda a: jnp.swapaxes(jnp.asarray(a), 0, 1)
+    if override is None:
+        xs = (points, valid, odom, None, None, None)
+    else:
+        xs = (points, valid, odom, sw0(override).astype(jnp.float32), sw0(hold), sw0(wide))
+    if offer is None:
+        xs = xs + (None, None, act)
+    else:
+        xs = xs + (sw0(offer).astype(jnp.float32), sw0(offered), act)
+    _, (est, cov, info) = jax.lax.scan(step, carry, xs)
+    sw = lambda a: jnp.swapaxes(a, 0, 1)
+    return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)
 
 
-__all__ = ["BatchInfo", "Candidate", "GBLConfig", "Track", "TrackInfo", "load_config",
-           "make_batch_tracker", "make_tracker", "node_schedule", "probability_field",
-           "scan_points"]
+@partial(jax.jit, static_argnames=("kernel",))
+def track_online(kernel: GBLKernel, maps: GBLMaps, params: GBLParams, init_pose, points, valid,
+                 odom):
+    """One start over every scan, as it would run online: ``(poses (T, 3), TrackInfo)``.
+
+    The same node step as :func:`track_batch` (every feature: the wide start search, the
+    local map, verified relocalization), with the motion filter of :func:`node_schedule`
+    deciding scan by scan (in float32) which scans become nodes; between nodes the pose is
+    the last node's estimate moved by the odometry.
+    """
+    init, _, real_step = _bind(kernel, maps, params)
+    nan = jnp.float32(jnp.nan)
+
+    def scan_step(c, inp):
+        carry, ref, est, first = c
+        pts, valid, odom = inp
+        d = se2.between(ref, odom)
+        is_node = first | (jnp.hypot(d[0], d[1]) > params.node_distance) | \
+            (jnp.abs(d[2]) > params.node_angle)
+
+        def node(_):
+            carry2, (e, _, bi) = real_step(carry, (pts, valid, odom, None, None, None, None,
+                                                    None))
+            return (carry2, odom, e[0]), (e[0], bi.score[0], bi.cost[0], bi.iterations[0],
+                                          bi.relocalized[0])
+
+        def between_nodes(_):
+            pred = se2.compose(est, se2.between(ref, odom))
+            return (carry, ref, est), (pred, nan, jnp.float32(0.0), jnp.int32(0),
+                                       jnp.asarray(False))
+
+        (carry, ref, est), (pose, sc, cost, its, rel) = jax.lax.cond(
+            is_node, node, between_nodes, None)
+        return (carry, ref, est, jnp.asarray(False)), (pose, TrackInfo(is_node, sc, cost, its,
+                                                                       rel))
+
+    q = jnp.asarray(init_pose, jnp.float32).reshape(1, 3)
+    odom = jnp.asarray(odom, jnp.float32)
+    carry = init(q, points[0], valid[0], odom[0])
+    c0 = (carry, odom[0], q[0], jnp.asarray(True))
+    _, (poses, info) = jax.lax.scan(scan_step, c0, (points, valid, odom))
+    return poses, info
+
+
+def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
+    """:func:`track_batch` on ``field`` with ``cfg``: ``track(init_poses, points, valid,
+    odom, override=None, hold=None, wide=None, active=None, offer=None, offered=None)``.
+    Every tracker of one kernel and map size shares one compiled program."""
+    kernel, params = split_config(cfg, mode)
+    maps = prepare_maps(field, cfg, mode)
+    return partial(track_batch, kernel, maps, params)
+
+
+def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
+    """:func:`track_online` on ``field`` with ``cfg``: ``track(init_pose (3,), points (T, P,
+    2), valid (T, P), odom (T, 3)) -> (poses (T, 3), TrackInfo)``."""
+    kernel, params = split_config(cfg, mode)
+    maps = prepare_maps(field, cfg, mode)
+    return partial(track_online, kernel, maps, params)
+
+
+__all__ = ["BatchInfo", "Candidate", "Carry", "GBLConfig", "GBLKernel", "GBLMaps", "GBLParams",
+           "Ring", "Track", "TrackInfo", "load_config", "make_batch_tracker", "make_tracker",
+           "node_schedule", "prepare_maps", "probability_field", "scan_points",
+           "split_config", "track_batch", "track_online"]

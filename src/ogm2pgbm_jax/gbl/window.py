@@ -7,17 +7,16 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .. import se2
 from ..maps.field import Field
 from ..optim.lm import levenberg_marquardt
-from .config import GBLConfig
+from .config import GBLKernel, GBLParams
 from .residuals import _local_residual, _move, _odom_residual, _scan_residual
 
 
 class Window(NamedTuple):
-    """Closures over one map: ``solve(win_pose, win_pts, win_valid, win_odom, slot_ok,
+    """Closures over the (traced) map and numbers: ``solve(win_pose, win_pts, win_valid, win_odom, slot_ok,
     prior, prior_sigma=None, want_cov=False, local=None)`` and ``local_map(poses, pts, use,
     center)``."""
 
@@ -25,10 +24,12 @@ class Window(NamedTuple):
     local_map: Any
 
 
-def build_window(field: Field, cfg: GBLConfig, mode: str) -> Window:
-    """The window's solver and local map on ``field`` (closures over it and ``cfg``)."""
-    K = cfg.window
-    prior_sigma_default = jnp.asarray(cfg.prior_sigma, jnp.float32)
+def build_window(maps: Any, k: GBLKernel, p: GBLParams) -> Window:
+    """The window's solver and local map on ``maps`` (a :class:`~.matching.GBLMaps`; called
+    while tracing, so the map and the numbers ``p`` are traced)."""
+    field, mode = maps.field, k.mode
+    K = k.window
+    prior_sigma_default = p.prior_sigma
 
     def solve(win_pose, win_pts, win_valid, win_odom, slot_ok, prior, prior_sigma=None,
               want_cov=False, local=None):
@@ -39,14 +40,14 @@ def build_window(field: Field, cfg: GBLConfig, mode: str) -> Window:
         first = jnp.argmax(slot_ok)     # the oldest valid slot
 
         def scan_part(poses):
-            r = _scan_residual(field, mode, poses, win_pts, use, cfg)         # (K, P)
+            r = _scan_residual(field, mode, poses, win_pts, use, p)         # (K, P)
             if local is None:
                 return r
-            return r.at[-1].set(_local_residual(field, local, poses[-1], win_pts[-1], use[-1], cfg))
+            return r.at[-1].set(_local_residual(field, local, poses[-1], win_pts[-1], use[-1], p))
 
         def other_part(x):
             poses = x.reshape(K, 3)
-            r_odo = jnp.where(pair_ok[:, None], _odom_residual(poses[:-1], poses[1:], meas, cfg), 0.0)
+            r_odo = jnp.where(pair_ok[:, None], _odom_residual(poses[:-1], poses[1:], meas, p, k.yaw_per_m), 0.0)
             d = poses[first] - prior
             r_prior = jnp.concatenate([d[:2], jnp.sin(d[2:])]) / prior_sigma
             # Empty slots are pinned where they are (keeps the normal equations regular).
@@ -61,37 +62,37 @@ def build_window(field: Field, cfg: GBLConfig, mode: str) -> Window:
             # forward mode on 3 tangents each give a block-diagonal J^T W J; the few
             # odometry / prior rows are dense.
             poses = x.reshape(K, 3)
-            p = win_pts.shape[1]
-            one = lambda q, pts, v: _scan_residual(field, mode, q[None], pts[None], v[None], cfg)[0]
+            n = win_pts.shape[1]
+            one = lambda q, pts, v: _scan_residual(field, mode, q[None], pts[None], v[None], p)[0]
             blocks = jax.vmap(jax.jacfwd(one))(poses, win_pts, use)             # (K, P, 3)
             if local is not None:
                 last = jax.jacfwd(lambda q: _local_residual(field, local, q, win_pts[-1],
-                                                            use[-1], cfg))(poses[-1])
+                                                            use[-1], p))(poses[-1])
                 blocks = blocks.at[-1].set(last)
-            ws = w[:K * p].reshape(K, p)
-            rs = r[:K * p].reshape(K, p)
+            ws = w[:K * n].reshape(K, n)
+            rs = r[:K * n].reshape(K, n)
             hb = jnp.einsum("kpi,kp,kpj->kij", blocks, ws, blocks)              # (K, 3, 3)
             gb = jnp.einsum("kpi,kp,kp->ki", blocks, ws, rs)                    # (K, 3)
             eye = jnp.eye(K, dtype=hb.dtype)
             H = (hb[:, :, None, :] * eye[:, None, :, None]).reshape(3 * K, 3 * K)
             Jo = jax.jacfwd(other_part)(x)
-            wo = w[K * p:]
+            wo = w[K * n:]
             H = H + (Jo * wo[:, None]).T @ Jo
-            g = gb.reshape(-1) + (Jo * wo[:, None]).T @ r[K * p:]
+            g = gb.reshape(-1) + (Jo * wo[:, None]).T @ r[K * n:]
             return H, g
 
         # The robust loss is for the scan points (clutter, people); the odometry and prior
         # factors stay quadratic unless ``robust_odometry`` (a huge scale keeps r^2 / 2).
         n_scan = K * win_pts.shape[1]
         n_other = other_part(win_pose.reshape(-1)).shape[0]
-        if cfg.robust_odometry:
-            scale = jnp.float32(cfg.loss_scale)
+        if k.robust_odometry:
+            scale = jnp.asarray(p.loss_scale, jnp.float32)
         else:
-            scale = jnp.concatenate([jnp.full(n_scan, cfg.loss_scale, jnp.float32),
+            scale = jnp.concatenate([jnp.full(n_scan, p.loss_scale, jnp.float32),
                                      jnp.full(n_other, 1e6, jnp.float32)])
-        out = levenberg_marquardt(residuals, win_pose.reshape(-1), loss=cfg.loss,
-                                  scale=scale, max_iterations=cfg.lm_iterations,
-                                  tol=cfg.lm_tol, normal_equations=normal_equations,
+        out = levenberg_marquardt(residuals, win_pose.reshape(-1), loss=k.loss,
+                                  scale=scale, max_iterations=k.lm_iterations,
+                                  tol=p.lm_tol, normal_equations=normal_equations,
                                   return_hessian=want_cov)
         if not want_cov:
             x, info = out
@@ -102,17 +103,17 @@ def build_window(field: Field, cfg: GBLConfig, mode: str) -> Window:
         cov = jnp.linalg.inv(H + 1e-6 * jnp.eye(3 * K, dtype=H.dtype))[-3:, -3:]
         return x.reshape(K, 3), info, 0.5 * (cov + cov.T)
 
-    L = int(cfg.local_map_cells)
-    lres = float(field.resolution)
-    taps = np.exp(-0.5 * (np.arange(-2, 3) / max(cfg.local_map_blur, 1e-3)) ** 2)
-    taps = jnp.asarray(taps / taps.max(), jnp.float32)
+    L = k.local_map_cells
+    lres = field.resolution
+    taps = p.local_map_taps
 
     def local_map(poses, pts, use, center):
         """A probability grid of ``L x L`` cells around ``center`` from the hits of the
         window's older nodes (``poses`` (K, 3), ``pts`` (K, P, 2), ``use`` (K, P)): each hit
         adds a Gaussian bump of ``local_map_blur`` cells, capped at ``local_map_p``."""
         xy = _move(poses, pts)                                                # (K, P, 2)
-        o = jnp.floor((center[:2] - 0.5 * L * lres - field.origin[:2]) / lres) * lres + field.origin[:2]
+        o = jnp.floor((center[:2] - maps.local_half - field.origin[:2]) / lres) * lres + \
+            field.origin[:2]
         ij = jnp.floor((xy - o) / lres).astype(jnp.int32)
         inside = use & (ij >= 0).all(-1) & (ij < L).all(-1)
         flat = jnp.sort(jnp.where(inside, ij[..., 1] * L + ij[..., 0], L * L), axis=-1)
@@ -123,11 +124,11 @@ def build_window(field: Field, cfg: GBLConfig, mode: str) -> Window:
         first = jnp.concatenate([jnp.ones_like(flat[:, :1], bool), flat[:, 1:] != flat[:, :-1]], 1)
         count = jnp.zeros(L * L + 1, jnp.float32).at[flat.reshape(-1)].add(
             first.reshape(-1).astype(jnp.float32))[:-1].reshape(L, L)
-        hits = (count >= cfg.local_map_min_nodes).astype(jnp.float32)
+        hits = (count >= p.local_map_min_nodes).astype(jnp.float32)
         pad = jnp.pad(hits, 2)
-        g = sum(taps[k] * pad[k:k + L, :] for k in range(5))
-        g = sum(taps[k] * g[:, k:k + L] for k in range(5))
-        vals = cfg.local_map_p * jnp.minimum(g, 1.0)
+        g = sum(taps[i] * pad[i:i + L, :] for i in range(5))
+        g = sum(taps[i] * g[:, i:i + L] for i in range(5))
+        vals = p.local_map_p * jnp.minimum(g, 1.0)
         return Field(vals, jnp.concatenate([o, jnp.zeros(1, jnp.float32)]), field.resolution,
                      jnp.float32(0.0))
 

@@ -53,6 +53,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import se2
 from ..errors import ParameterError
 from ..sensors.lidar import LidarSpec
 from .repair import clean_ranges, repair_stamps, warn_repairs
@@ -162,10 +163,9 @@ def _parse_new(tokens: list[str], where: str, lineno: int) -> _Scan:
 
 
 def _laser_on_robot(scan: _Scan) -> tuple[float, float, float]:
-    dx, dy = scan.laser_pose[0] - scan.pose[0], scan.laser_pose[1] - scan.pose[1]
-    c, s = math.cos(scan.pose[2]), math.sin(scan.pose[2])
-    return (c * dx + s * dy, -s * dx + c * dy,
-            math.remainder(scan.laser_pose[2] - scan.pose[2], 2 * math.pi))
+    x, y = se2.relative_position(np.asarray(scan.pose, np.float64),
+                                 np.asarray(scan.laser_pose, np.float64))
+    return (float(x), float(y), math.remainder(scan.laser_pose[2] - scan.pose[2], 2 * math.pi))
 
 
 def load_carmen(path: str | os.PathLike, max_range: float | None = None,

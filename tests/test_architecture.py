@@ -18,7 +18,7 @@ PKG = ROOT.name
 #: Bottom to top (ARCHITECTURE.md); a unit may import units of its own layer or below.
 #: Inside one layer the graph must still be acyclic (checked below).
 LAYERS = [
-    {"errors", "_version", "_arrays", "_lazy", "_fileio", "_sharding", "_provenance",
+    {"errors", "_version", "_arrays", "_lazy", "_fileio", "_bag", "_sharding", "_provenance",
      "configfiles", "progress"},
     {"se2", "maps"},
     {"optim", "sensors", "bim"},

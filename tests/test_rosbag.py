@@ -2,6 +2,7 @@
 
 import math
 import os
+import tempfile
 from fractions import Fraction
 from pathlib import Path
 
@@ -237,7 +238,7 @@ def test_unwritable_path(tmp_path, monkeypatch):
         def denied(*args, **kw):
             raise PermissionError(13, "Permission denied")
 
-        m.setattr(rb.tempfile, "mkdtemp", denied)
+        m.setattr(tempfile, "mkdtemp", denied)
         with pytest.raises(ParameterError, match=r"ro_dir.*Permission denied"):
             write_bag(pgbm, tmp_path / "ro_dir" / "run")
     (tmp_path / "a_file").write_text("x")

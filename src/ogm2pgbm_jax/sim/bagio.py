@@ -13,8 +13,9 @@ nanosecond, in time order:
   acceleration marked unknown (covariance[0] = -1, REP 145);
 * ``/tf_static``: ``base_link`` -> ``laser`` (``T_base_laser``), latched.
 
-Formats, atomic output and the type stores (tf2_msgs/TFMessage registered for ROS 1) are
-those of :mod:`ogm2pgbm_jax.pgbm.rosbag`.
+Formats, atomic output, the type stores (tf2_msgs/TFMessage registered for ROS 1) and the
+reader are :mod:`ogm2pgbm_jax._bag`'s, shared with the PGBM's bags
+(:mod:`ogm2pgbm_jax.pgbm.rosbag`).
 
 Import (:func:`read_sequence_bag`): any ROS 1 bag or ROS 2 bag directory with a LaserScan
 topic and an Odometry topic (or, without one, the ``odom`` -> ``base_link`` transforms on
@@ -30,7 +31,6 @@ NaN and -inf become ``inf`` (counted).
 
 from __future__ import annotations
 
-import math
 import os
 from fractions import Fraction
 from pathlib import Path
@@ -40,18 +40,21 @@ import numpy as np
 
 from .. import se2
 from ..errors import ParameterError
-from ..pgbm.rosbag import (
+from .._bag import (
+    MAX_STAMP_NS,
     BagSink,
     Messages,
     check_bag_target,
+    open_bag,
     resolve_format,
+    stamp_ns,
     write_bag_atomically,
+    yaw_of,
 )
 from ..sensors.lidar import LidarSpec
 from .repair import PLAUSIBLE_SPAN, clean_ranges, repair_stamps, warn_repairs
 from .sequence import Sequence
 
-_MAX_STAMP_NS = (2**31 - 1) * 10**9
 TOPICS = {"scan": "/scan", "odom": "/odom", "groundtruth": "/ground_truth", "imu": "/imu"}
 FRAMES = {"laser": "laser", "base": "base_link", "odom": "odom", "map": "map"}
 
@@ -63,7 +66,7 @@ def _start_ns(start_time: float) -> int:
 def stamps_to_ns(seq: Sequence, stamps: np.ndarray) -> np.ndarray:
     """(N,) int64 Unix nanoseconds of sequence stamps."""
     total = _start_ns(seq.start_time) + np.round(np.asarray(stamps) * 1e9).astype(np.int64)
-    if len(total) and (total.min() < 0 or total.max() > _MAX_STAMP_NS):
+    if len(total) and (total.min() < 0 or total.max() > MAX_STAMP_NS):
         raise ParameterError(
             f"sequence {seq.name!r}: stamps (start_time + stamp) must lie between 1970 and 2038 "
             f"for a ROS bag, got {total.min() / 1e9:.3f} .. {total.max() / 1e9:.3f} s")
@@ -188,14 +191,6 @@ def _write(writer: Any, fmt: str, seq: Sequence, topics: dict[str, str],
 # --------------------------------------------------------------------------------------
 # Import
 # --------------------------------------------------------------------------------------
-def _yaw(q: Any) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def _ns(header: Any) -> int:
-    return int(header.stamp.sec) * 10**9 + int(header.stamp.nanosec)
-
-
 def _repair(ns: np.ndarray, values: np.ndarray, start_ns: int, what: str,
             repairs: dict[str, dict[str, int]], stream: str) -> tuple[np.ndarray, np.ndarray]:
     """Seconds since ``start_ns`` of one topic's messages, kept in the bag's (recording) order
@@ -231,11 +226,7 @@ def read_sequence_bag(
             ``scan_topic``, or no odometry (neither ``odom_topic`` nor ``odom_frame`` ->
             ``base_frame`` on ``/tf``); the message names the bag and lists its topics.
     """
-    from rosbags.highlevel import AnyReader
-
     path = Path(path)
-    if not path.exists():
-        raise ParameterError(f"{path}: bag not found")
     scans: list[tuple[int, np.ndarray, str]] = []
     info: dict[str, float] = {}
     odom: list[tuple[int, float, float, float]] = []
@@ -243,66 +234,51 @@ def read_sequence_bag(
     imu: list[tuple[int, float]] = []
     tf_odom: list[tuple[int, float, float, float]] = []
     static: dict[tuple[str, str], tuple[float, float, float]] = {}
-    try:
-        with AnyReader([path]) as reader:
-            topics = {n: (i.msgtype, i.msgcount) for n, i in reader.topics.items()}
+    with open_bag(path) as bag:
+        topics = bag.topics
 
-            def have(topic: str | None, msgtype: str) -> bool:
-                return topic is not None and topics.get(topic, ("", 0))[0] == msgtype
+        def have(topic: str | None, msgtype: str) -> bool:
+            return topic is not None and topics.get(topic, ("", 0))[0] == msgtype
 
-            listing = ", ".join(f"{n} ({t}, {c})" for n, (t, c) in sorted(topics.items())) \
-                or "no topics"
-            if not have(scan_topic, "sensor_msgs/msg/LaserScan"):
-                raise ParameterError(f"{path}: no sensor_msgs/LaserScan topic {scan_topic!r} "
-                                     f"(the bag has: {listing})")
-            use_odom = have(odom_topic, "nav_msgs/msg/Odometry")
-            if not use_odom and "/tf" not in topics:
-                raise ParameterError(f"{path}: no nav_msgs/Odometry topic {odom_topic!r} and no "
-                                     f"/tf for {odom_frame} -> {base_frame} "
-                                     f"(the bag has: {listing})")
-            use_gt = have(groundtruth_topic, "nav_msgs/msg/Odometry")
-            use_imu = have(imu_topic, "sensor_msgs/msg/Imu")
-            wanted = {scan_topic, "/tf_static"}
-            if use_odom:
-                wanted.add(odom_topic)
+        if not have(scan_topic, "sensor_msgs/msg/LaserScan"):
+            raise ParameterError(f"{path}: no sensor_msgs/LaserScan topic {scan_topic!r} "
+                                 f"(the bag has: {bag.listing()})")
+        use_odom = have(odom_topic, "nav_msgs/msg/Odometry")
+        if not use_odom and "/tf" not in topics:
+            raise ParameterError(f"{path}: no nav_msgs/Odometry topic {odom_topic!r} and no "
+                                 f"/tf for {odom_frame} -> {base_frame} "
+                                 f"(the bag has: {bag.listing()})")
+        use_gt = have(groundtruth_topic, "nav_msgs/msg/Odometry")
+        use_imu = have(imu_topic, "sensor_msgs/msg/Imu")
+        wanted = {scan_topic, "/tf_static", odom_topic if use_odom else "/tf"}
+        if use_gt:
+            wanted.add(groundtruth_topic)
+        if use_imu:
+            wanted.add(imu_topic)
+        for topic, _, msg in bag.messages(wanted):
+            if topic == scan_topic:
+                if not info:
+                    info = {f: float(getattr(msg, f)) for f in
+                            ("angle_min", "angle_increment", "range_min", "range_max",
+                             "scan_time")}
+                scans.append((stamp_ns(msg.header), np.asarray(msg.ranges, np.float32),
+                              msg.header.frame_id))
+            elif topic in ("/tf", "/tf_static"):
+                for tr in msg.transforms:
+                    r, q = tr.transform.translation, tr.transform.rotation
+                    pose = (float(r.x), float(r.y), yaw_of(q))
+                    key = (tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"))
+                    if topic == "/tf_static":
+                        static[key] = pose
+                    elif key == (odom_frame, base_frame):
+                        tf_odom.append((stamp_ns(tr.header), *pose))
+            elif topic == imu_topic:
+                imu.append((stamp_ns(msg.header), float(msg.angular_velocity.z)))
             else:
-                wanted.add("/tf")
-            if use_gt:
-                wanted.add(groundtruth_topic)
-            if use_imu:
-                wanted.add(imu_topic)
-            conns = [c for c in reader.connections if c.topic in wanted]
-            for conn, _, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                topic = conn.topic
-                if topic == scan_topic:
-                    if not info:
-                        info = {f: float(getattr(msg, f)) for f in
-                                ("angle_min", "angle_increment", "range_min", "range_max",
-                                 "scan_time")}
-                    scans.append((_ns(msg.header), np.asarray(msg.ranges, np.float32),
-                                  msg.header.frame_id))
-                elif topic in ("/tf", "/tf_static"):
-                    for tr in msg.transforms:
-                        r, q = tr.transform.translation, tr.transform.rotation
-                        pose = (float(r.x), float(r.y), _yaw(q))
-                        key = (tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"))
-                        if topic == "/tf_static":
-                            static[key] = pose
-                        elif key == (odom_frame, base_frame):
-                            tf_odom.append((_ns(tr.header), *pose))
-                elif topic == imu_topic:
-                    imu.append((_ns(msg.header), float(msg.angular_velocity.z)))
-                else:
-                    p = msg.pose.pose
-                    row = (_ns(msg.header), float(p.position.x), float(p.position.y),
-                           _yaw(p.orientation))
-                    (odom if topic == odom_topic else gt).append(row)
-    except ParameterError:
-        raise
-    except Exception as exc:  # rosbags' reader / type errors and OSErrors
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ParameterError(f"{path}: cannot read the bag ({first})") from None
+                p = msg.pose.pose
+                row = (stamp_ns(msg.header), float(p.position.x), float(p.position.y),
+                       yaw_of(p.orientation))
+                (odom if topic == odom_topic else gt).append(row)
     if not scans:
         raise ParameterError(f"{path}: topic {scan_topic!r} holds no scan")
     odom = odom if odom else tf_odom

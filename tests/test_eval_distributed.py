@@ -118,3 +118,47 @@ def test_initialize_bad_input():
         initialize("127.0.0.1:1234", 2, 2)
     with pytest.raises(ParameterError, match="HOST:PORT"):
         initialize("localhost", 1, 0)
+
+
+GBL_SETUP = textwrap.dedent("""
+    import sys, numpy as np, jax, warnings
+    warnings.simplefilter("ignore")
+    import ogm2pgbm_jax as og
+    from ogm2pgbm_jax.filters.synthetic import synthetic_sequence
+    from ogm2pgbm_jax.gbl import GBLConfig, run_gbl
+    grid = og.builtin_map(); pgbm = og.ogm_to_pgbm(grid)
+    seq = synthetic_sequence(grid, pgbm.lidar, rate=10.0, seed=1, duration=8.0)
+    res = run_gbl(jax.random.key(0), pgbm, seq, num_starts=3, grid=grid,
+                  config=GBLConfig(window=5, points=120))
+    np.savez(sys.argv[1], poses=res.poses, cov=res.covariances, n=len(jax.devices()))
+""")
+
+
+def test_gbl_starts_over_two_host_devices_give_the_same_numbers(tmp_path):
+    # Three starts on two devices (padded to two per device) against one device.
+    outs = []
+    for flags in ("", "--xla_force_host_platform_device_count=2"):
+        out = tmp_path / f"gbl{len(outs)}.npz"
+        env = _env(XLA_FLAGS=flags) if flags else _env()
+        r = subprocess.run([sys.executable, "-c", GBL_SETUP, str(out)], capture_output=True,
+                           text=True, timeout=600, env=env)
+        assert r.returncode == 0, r.stderr[-2000:]
+        outs.append(np.load(out))
+    assert int(outs[0]["n"]) == 1 and int(outs[1]["n"]) == 2
+    np.testing.assert_array_equal(outs[1]["poses"], outs[0]["poses"])
+    np.testing.assert_array_equal(outs[1]["cov"], outs[0]["cov"])
+
+
+def test_the_cli_starts_one_device_per_core():
+    from ogm2pgbm_jax.cli import every_core_flags
+
+    flag = "--xla_force_host_platform_device_count"
+    assert every_core_flags({}, 4) == f"{flag}=4"
+    assert every_core_flags({"XLA_FLAGS": "--xla_cpu_foo=1"}, 2) == f"--xla_cpu_foo=1 {flag}=2"
+    assert every_core_flags({"XLA_FLAGS": f"{flag}=3"}, 8) is None       # the user's count
+    assert every_core_flags({}, 1) is None
+    assert every_core_flags({"OGM2PGBM_JAX_DEVICES": "1"}, 8) is None
+    assert every_core_flags({"OGM2PGBM_JAX_DEVICES": "3"}, 8) == f"{flag}=3"
+    for bad in ("zero", "0", "-2"):
+        with pytest.raises(ParameterError, match="OGM2PGBM_JAX_DEVICES"):
+            every_core_flags({"OGM2PGBM_JAX_DEVICES": bad}, 2)

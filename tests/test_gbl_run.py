@@ -115,8 +115,6 @@ def test_run_gbl_tracks_from_every_perturbed_start(office):
     some = run_gbl(jax.random.key(0), pgbm, seq, num_starts=[3, 1], config=CFG, grid=grid)
     assert np.array_equal(some.poses, res.poses[[3, 1]])
     assert np.array_equal(some.covariances, res.covariances[[3, 1]])
-    one = run_gbl(jax.random.key(0), pgbm, seq, num_starts=[2], config=CFG, grid=grid)
-    assert np.array_equal(one.poses, res.poses[[2]])     # a batch of one too (MIN_STARTS)
 
 
 def test_run_gmcl_gbl_hands_off_once_gmcl_is_certain(office):

@@ -553,53 +553,9 @@ def _enable_compilation_cache() -> None:
         pass
 
 
-_DEVICE_FLAG = "--xla_force_host_platform_device_count"
-
-
-def every_core_flags(environ: dict[str, str], cores: int) -> str | None:
-    """The ``XLA_FLAGS`` that give JAX one CPU device per core (``OGM2PGBM_JAX_DEVICES``:
-    another count, ``1`` for one device), or None to leave them: the user set the device
-    count already, or asks for one device.  The filters' seeds and the GBL's starts are
-    split over the devices with the same numbers as on one (seeds never share a batch's
-    arithmetic); on a GPU the flag only concerns the unused CPU platform."""
-    flags = environ.get("XLA_FLAGS", "")
-    if _DEVICE_FLAG in flags:
-        return None
-    want = environ.get("OGM2PGBM_JAX_DEVICES", "").strip()
-    try:
-        n = int(want) if want else int(cores)
-    except ValueError:
-        raise ParameterError(f"OGM2PGBM_JAX_DEVICES must be a number of devices >= 1, got "
-                             f"{want!r}") from None
-    if n < 1:
-        raise ParameterError(f"OGM2PGBM_JAX_DEVICES must be a number of devices >= 1, got {n}")
-    if n == 1:
-        return None
-    return f"{flags} {_DEVICE_FLAG}={n}".strip()
-
-
-def _use_every_core() -> None:
-    """Start JAX with one CPU device per usable core, when this process has not imported
-    JAX yet (``main`` called from a program that uses JAX keeps that program's devices)."""
-    if "jax" in sys.modules:
-        return
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - no sched_getaffinity (macOS)
-        cores = os.cpu_count() or 1
-    flags = every_core_flags(dict(os.environ), cores)
-    if flags is not None:
-        os.environ["XLA_FLAGS"] = flags
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        _use_every_core()
-    except Ogm2PgbmError as exc:
-        print(f"ogm2pgbm-jax: error: {exc}", file=sys.stderr)
-        return 1
     if args.command != "map-info":
         _enable_compilation_cache()
     previous = warnings.showwarning

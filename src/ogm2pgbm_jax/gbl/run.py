@@ -40,7 +40,7 @@ from ..errors import MapError, ParameterError
 from ..localize.seeds import seed_indices
 from .config import GBLConfig
 from .residuals import probability_field, scan_points
-from .tracker import make_sharded_tracker, node_schedule
+from .tracker import make_batch_tracker, node_schedule
 
 #: Map-frame tolerance (metres) when the sequence's map is compared with the PGBM's.
 FRAME_TOLERANCE = 1e-6
@@ -111,10 +111,9 @@ def _trim(out, n: int):
 
 
 def _tracker(pgbm: Any, cfg: GBLConfig, mode: str, grid: Any):
-    """:func:`~.tracker.track_sharded` (the starts over every device) bound to ``pgbm``'s
-    prepared maps and ``cfg``.  The prepared maps (numpy work) are kept for the last few
-    maps; the compiled program is shared by every map of the same size and every config of
-    the same kernel."""
+    """:func:`~.tracker.track_batch` bound to ``pgbm``'s prepared maps and ``cfg``.  The
+    prepared maps (numpy work) are kept for the last few maps; the compiled program is
+    shared by every map of the same size and every config of the same kernel."""
     key = (id(pgbm), id(grid) if mode == "distance" else None, cfg, mode)
     hit = _CACHE.get(key)
     if hit is not None and hit[0] is pgbm:
@@ -127,7 +126,7 @@ def _tracker(pgbm: Any, cfg: GBLConfig, mode: str, grid: Any):
         field = distance_target(grid, 1.0)
     else:
         field = probability_field(pgbm)
-    track = make_sharded_tracker(field, cfg, mode)
+    track = make_batch_tracker(field, cfg, mode)
     if len(_CACHE) >= 4:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = (pgbm, track)

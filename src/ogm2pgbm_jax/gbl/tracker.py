@@ -60,7 +60,7 @@ one compiled function tracks any sequence of the same shape.
 from __future__ import annotations
 
 import math
-from functools import lru_cache, partial
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -68,7 +68,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import se2
-from .._sharding import device_mesh, shard_map
 from ..maps.field import Field
 from .config import GBLConfig, GBLKernel, GBLParams, load_config, split_config
 from .matching import GBLMaps, build_matching, prepare_maps
@@ -412,9 +411,10 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
     return init, step, real_step
 
 
-def _track_batch(kernel: GBLKernel, maps: GBLMaps, params: GBLParams, init_poses, points, valid,
-                 odom, override=None, hold=None, wide=None, active=None, offer=None,
-                 offered=None):
+@partial(jax.jit, static_argnames=("kernel",))
+def track_batch(kernel: GBLKernel, maps: GBLMaps, params: GBLParams, init_poses, points, valid,
+                odom, override=None, hold=None, wide=None, active=None, offer=None,
+                offered=None):
     """Many starts along one sequence in one compiled call, over the **node scans only**
     (:func:`node_schedule`; the poses in between are the last node's estimate moved by the
     odometry, see :func:`ogm2pgbm_jax.gbl.run.run_gbl`): ``(poses (S, N, 3), covariances
@@ -452,64 +452,6 @@ def _track_batch(kernel: GBLKernel, maps: GBLMaps, params: GBLParams, init_poses
     _, (est, cov, info) = jax.lax.scan(step, carry, xs)
     sw = lambda a: jnp.swapaxes(a, 0, 1)
     return sw(est), sw(cov), jax.tree_util.tree_map(sw, info)
-
-
-track_batch = jax.jit(_track_batch, static_argnames=("kernel",))
-
-#: The per-start inputs of :func:`track_batch` (split over devices by :func:`track_sharded`).
-_PER_START = ("init_poses", "override", "hold", "wide", "offer", "offered")
-
-
-@lru_cache(maxsize=16)
-def _sharded_program(kernel: GBLKernel, mesh: Any, names: tuple[str, ...], with_active: bool):
-    from jax.sharding import PartitionSpec as P
-
-    axis = mesh.axis_names[0]
-
-    def body(maps, params, points, valid, odom, active, *per_start):
-        kw = dict(zip(names, per_start))
-        return _track_batch(kernel, maps, params, kw.pop("init_poses"), points, valid, odom,
-                            active=active if with_active else None, **kw)
-
-    specs = (P(), P(), P(), P(), P(), P()) + (P(axis),) * len(names)
-    return jax.jit(shard_map(body, mesh, specs, P(axis)))
-
-
-#: Starts per device at least: XLA compiles a batch of one start apart (its size-1 axis is
-#: dropped), and the float rounding then differs from the same start's in a larger batch, so
-#: a single start is run beside a copy of itself.
-MIN_STARTS = 2
-
-
-def track_sharded(kernel: GBLKernel, maps: GBLMaps, params: GBLParams, init_poses, points,
-                  valid, odom, override=None, hold=None, wide=None, active=None, offer=None,
-                  offered=None, devices: Any = None):
-    """:func:`track_batch` with the starts split over ``devices`` (default: every device;
-    ``ogm2pgbm-jax`` starts JAX with one CPU device per core).  Each start tracks on its own
-    (the shared parts, the scans' ring and the global search, depend on the scans only), so
-    a start's numbers are the same, bit for bit, whatever the device count and whichever
-    starts run beside it: the starts are padded (repeating the last one, dropped again) to
-    a multiple of the device count, and to :data:`MIN_STARTS` per device."""
-    devs = list(jax.devices() if devices is None else devices)
-    s = int(np.shape(init_poses)[0])
-    n = len(devs)
-    pad = max(MIN_STARTS, -(-s // n)) * n - s
-    given = dict(init_poses=init_poses, override=override, hold=hold, wide=wide, offer=offer,
-                 offered=offered)
-    names = tuple(k for k in _PER_START if given[k] is not None)
-    per_start = [jnp.asarray(given[k]) for k in names]
-    if pad:
-        per_start = [jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]) for a in per_start]
-    if n == 1:
-        kw = dict(zip(names, per_start))
-        out = track_batch(kernel, maps, params, kw.pop("init_poses"), points, valid, odom,
-                          active=active, **kw)
-    else:
-        act = jnp.ones(np.shape(points)[0], bool) if active is None else \
-            jnp.asarray(active, bool)
-        prog = _sharded_program(kernel, device_mesh(devs, "starts"), names, active is not None)
-        out = prog(maps, params, points, valid, odom, act, *per_start)
-    return jax.tree_util.tree_map(lambda a: a[:s], out)
 
 
 @partial(jax.jit, static_argnames=("kernel",))
@@ -565,14 +507,6 @@ def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "
     return partial(track_batch, kernel, maps, params)
 
 
-def make_sharded_tracker(field: Field, cfg: GBLConfig = GBLConfig(),
-                         mode: str = "probability", devices: Any = None):
-    """:func:`track_sharded` on ``field`` with ``cfg`` (the starts over ``devices``)."""
-    kernel, params = split_config(cfg, mode)
-    maps = prepare_maps(field, cfg, mode)
-    return partial(track_sharded, kernel, maps, params, devices=devices)
-
-
 def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
     """:func:`track_online` on ``field`` with ``cfg``: ``track(init_pose (3,), points (T, P,
     2), valid (T, P), odom (T, 3)) -> (poses (T, 3), TrackInfo)``."""
@@ -584,4 +518,4 @@ def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probab
 __all__ = ["BatchInfo", "Candidate", "Carry", "GBLConfig", "GBLKernel", "GBLMaps", "GBLParams",
            "Ring", "Track", "TrackInfo", "load_config", "make_batch_tracker", "make_tracker",
            "node_schedule", "prepare_maps", "probability_field", "scan_points",
-           "split_config", "track_batch", "track_online", "track_sharded"]
+           "split_config", "track_batch", "track_online"]

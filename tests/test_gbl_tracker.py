@@ -159,3 +159,50 @@ def test_the_step_form_is_the_batched_tracker_on_one_start(drive):
     moved = se2.compose(est[sched[last]], se2.between(odom[sched[last]], odom))
     off = np.setdiff1d(np.arange(len(odom)), sched)
     np.testing.assert_allclose(est[off, :2], moved[off, :2], atol=1e-4)
+
+
+def test_drift_search_finds_the_pose_the_window_was_seen_from(drive):
+    # The drift check scores the newest nodes (placed by the odometry) at poses on a grid
+    # around the tracked one: from a pose that is a grid offset away from the truth it finds
+    # the truth (within a grid step) and reports it explains the window clearly better; at
+    # the truth it finds nothing better.
+    from ogm2pgbm_jax.gbl.config import split_config
+    from ogm2pgbm_jax.gbl.matching import build_matching, prepare_maps
+
+    _, pgbm, truth, _, pts, valid = drive
+    cfg = GBLConfig()
+    kernel, params = split_config(cfg)
+    maps = prepare_maps(probability_field(pgbm), cfg)
+    m = build_matching(maps, kernel, params)
+    idx = np.arange(0, 20 * cfg.window, 20)                 # 2 m between nodes, 10 nodes
+    wpts, wv = jnp.asarray(pts[idx]), jnp.asarray(valid[idx])
+    wo = jnp.asarray(truth[idx], jnp.float32)                # perfect odometry
+    true = truth[idx[-1]]
+    off = np.array([0.5, -0.3, np.radians(4.0)])             # on the grid (0.1 m, 2 deg)
+    start = se2.compose(true, se2.inverse(off))
+    best, ratio = jax.jit(m.drift_search)(jnp.asarray(start, jnp.float32), wpts, wv, wo)
+    d = se2.between(true, np.asarray(best, np.float64))
+    assert np.hypot(d[0], d[1]) <= cfg.drift_xy_step + 1e-6
+    assert abs(np.degrees(d[2])) <= cfg.drift_yaw_step_deg + 1e-6
+    assert float(ratio) > cfg.drift_check
+    best, ratio = jax.jit(m.drift_search)(jnp.asarray(true, jnp.float32), wpts, wv, wo)
+    d = se2.between(true, np.asarray(best, np.float64))
+    assert np.hypot(d[0], d[1]) <= cfg.drift_xy_step + 1e-6 and float(ratio) < 1.1
+
+
+def test_the_drift_check_brings_a_window_stuck_off_the_truth_back(drive):
+    # Without the correlative search and the wide start search the window starts 0.6 m off
+    # and Levenberg-Marquardt alone stays there for a long stretch (the failure test sees a
+    # steady score, so it never fires); the drift check finds the truth and its moved window
+    # wins the verification.
+    _, pgbm, truth, odom, pts, valid = drive
+    field = probability_field(pgbm)
+    init = jnp.asarray(truth[0] + np.array([-0.5, 0.3, 0.05]), jnp.float32)
+    args = (jnp.asarray(pts), jnp.asarray(valid), jnp.asarray(odom, jnp.float32))
+    errs = {}
+    for check in (0.0, 1.25):
+        track = make_tracker(field, GBLConfig(csm=False, init_search_xy=0.0, drift_check=check))
+        est, _ = track(init, *args)
+        errs[check] = np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T)
+    assert errs[0.0][50:100].max() > 0.2                    # stuck without the check
+    assert errs[1.25][70:].max() < 0.1                      # back on the truth with it

@@ -56,3 +56,12 @@ offer_check: 0.0        # gmcl+gbl: after the hand-off GMCL's confident pose at 
                         # candidate that wins with a mean score this many times higher; 0: no
                         # offers (a confidently wrong GMCL in disaster pulls the GBL away);
                         # gbl_logs: 1.3
+drift_check: 1.25       # every drift_every nodes, a pose around the tracked one (x, y within
+drift_every: 5          # drift_xy, yaw within drift_yaw_deg) that explains the newest
+drift_xy: 0.8           # reloc_window nodes 1.25x better is a candidate: the score memory
+drift_xy_step: 0.1      # follows a slow slide down in debris, so the failure test alone
+drift_yaw_deg: 8.0      # never fires; 0: no drift check
+drift_yaw_step_deg: 2.0
+drift_points: 60        # points per node scoring the grid (max-filtered map)
+drift_verify: 1.2       # the moved window wins with a mean score 1.2x higher
+drift_verify_nodes: 15  # ... over this many nodes

@@ -108,6 +108,26 @@ class GBLConfig:
     # confidently wrong and its offers pull the GBL away (GMCL+GBL 30 % -> 12.5 % on world
     # seeds 2000-2003), so 0 (no offers) here and 1.3 in gbl_logs (maps from the same sensor).
     offer_check: float = 0.0
+    # Drift check: the score memory follows a slow slide down (in heavy debris a pose 0.5 m
+    # off scores little worse than the truth did a few metres before), so the failure test
+    # never fires while the window slides off.  Every ``drift_every`` nodes the newest
+    # ``reloc_window`` nodes (their scans placed by the odometry) are scored at poses around
+    # the tracked one: x, y within ``drift_xy`` on a ``drift_xy_step`` grid, yaw within
+    # ``drift_yaw_deg`` on a ``drift_yaw_step_deg`` grid, coarsely (``drift_points`` points
+    # per node on the correlative search's max-filtered map).  The best, when it lies beyond
+    # the correlative window (``csm_xy``, ``csm_yaw_deg``) and explains those nodes
+    # ``drift_check`` times better than the tracked pose, is a candidate: the tracked window
+    # moved onto it, verified beside the tracked one like the others, winning with a mean
+    # score ``drift_verify`` times higher (no failure needed).  0: no drift check.
+    drift_check: float = 1.25
+    drift_every: int = 5
+    drift_xy: float = 0.8
+    drift_xy_step: float = 0.1
+    drift_yaw_deg: float = 8.0
+    drift_yaw_step_deg: float = 2.0
+    drift_points: int = 60
+    drift_verify: float = 1.2
+    drift_verify_nodes: int = 15      # ... over this many nodes
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -118,14 +138,19 @@ class GBLConfig:
         if not isinstance(self.reloc_window, int) or self.reloc_window < 1:
             raise ParameterError(f"reloc_window must be an integer >= 1 node (at most the "
                                  f"window is used), got {self.reloc_window!r}")
+        for name in ("drift_every", "drift_points", "drift_verify_nodes"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ParameterError(f"{name} must be an integer >= 1, got {v!r}")
         if not isinstance(self.points, int) or self.points < 1:
             raise ParameterError(f"points must be an integer >= 1, got {self.points!r}")
         for name in ("node_distance", "node_angle_deg", "sigma_p", "sigma_d", "loss_scale",
-                     "csm_xy_step", "csm_yaw_step_deg"):
+                     "csm_xy_step", "csm_yaw_step_deg", "drift_xy_step", "drift_yaw_step_deg"):
             if not getattr(self, name) > 0:
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("verify_check", "init_check", "verify_fail", "offer_check",
-                     "handoff_check", "reloc_check"):
+                     "handoff_check", "reloc_check", "drift_check", "drift_verify", "drift_xy",
+                     "drift_yaw_deg"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0:
@@ -157,6 +182,9 @@ class GBLKernel:
     verify: bool = True               # verify_nodes > 0
     handoff_check: bool = True        # handoff_check > 0
     offers: bool = False              # offer_check > 0 (and verify)
+    drift: bool = True                # drift_check > 0 (and verify)
+    drift_every: int = 5
+    drift_points: int = 60
 
 
 class GBLParams(NamedTuple):
@@ -197,6 +225,12 @@ class GBLParams(NamedTuple):
     wide_offsets: Any                 # (W, 3) ... at the start
     half_offsets: Any                 # (H, 3) ... its half-step refinement
     fine_offsets: Any                 # (F, 3) the global search's refinement
+    drift_check: Any
+    drift_verify: Any
+    drift_verify_nodes: Any           # int32
+    drift_same_xy: Any                # the correlative window: a pose within it is the same
+    drift_same_yaw: Any
+    drift_offsets: Any                # (D, 3) the drift check's poses around the tracked one
 
 
 def offsets(xy_half: float, xy_step: float, yaw_half_deg: float, yaw_step_deg: float
@@ -225,7 +259,9 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         reloc_points=int(cfg.reloc_points), reloc_top=int(cfg.reloc_top),
         reloc_window=min(int(cfg.reloc_window), cfg.window), verify=cfg.verify_nodes > 0,
         handoff_check=cfg.handoff_check > 0,
-        offers=cfg.offer_check > 0 and cfg.verify_nodes > 0)
+        offers=cfg.offer_check > 0 and cfg.verify_nodes > 0,
+        drift=cfg.drift_check > 0 and cfg.verify_nodes > 0, drift_every=int(cfg.drift_every),
+        drift_points=int(cfg.drift_points))
     f = np.float32
     taps = np.exp(-0.5 * (np.arange(-2, 3) / max(cfg.local_map_blur, 1e-3)) ** 2)
     n_ref = int(round(cfg.reloc_xy / cfg.csm_xy_step / 2))
@@ -256,7 +292,12 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         half_offsets=offsets(cfg.csm_xy_step / 2, cfg.csm_xy_step / 2,
                              cfg.csm_yaw_step_deg / 2, cfg.csm_yaw_step_deg / 2),
         fine_offsets=offsets(n_ref * cfg.csm_xy_step, cfg.csm_xy_step,
-                             n_ryaw * cfg.csm_yaw_step_deg, cfg.csm_yaw_step_deg))
+                             n_ryaw * cfg.csm_yaw_step_deg, cfg.csm_yaw_step_deg),
+        drift_check=f(cfg.drift_check), drift_verify=f(cfg.drift_verify),
+        drift_verify_nodes=np.int32(cfg.drift_verify_nodes),
+        drift_same_xy=f(cfg.csm_xy), drift_same_yaw=f(math.radians(cfg.csm_yaw_deg)),
+        drift_offsets=offsets(cfg.drift_xy, cfg.drift_xy_step, cfg.drift_yaw_deg,
+                              cfg.drift_yaw_step_deg))
     return kernel, params
 
 

@@ -90,6 +90,7 @@ class Matching(NamedTuple):
     global_search: Any
     window_score: Any
     window_search: Any
+    drift_search: Any
 
 
 def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
@@ -197,5 +198,32 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
         i = jnp.argmax(ws)
         return poses[i], ws[i]
 
+    D = k.drift_points
+
+    def drift_search(pose, wpts, wv, wo):
+        """The drift check around the tracked ``pose`` of the newest node: ``(best pose,
+        its window score / the tracked pose's)``.  Every pose of the grid
+        ``drift_offsets`` is scored on the newest ``reloc_window`` nodes (placed by the
+        odometry) with ``drift_points`` points each on the max-filtered map; the best and
+        the tracked pose are then compared with every point on the map itself
+        (:func:`window_score`)."""
+        rel = se2.between(wo[-1][None], wo[-M:])                                # (M, 3)
+        b = wpts.shape[1]
+        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(D, b)).round().astype(int)))
+        ps, vs = wpts[-M:][:, sub], wv[-M:][:, sub]
+        cands = se2.compose(pose[None], p.drift_offsets)                       # (C, 3)
+
+        def coarse(q):
+            poses = se2.compose(jnp.broadcast_to(q, rel.shape), rel)
+            v = sample(csm_field, _move(poses, ps))
+            sv = v if mode == "probability" else jnp.exp(-0.5 * (v / p.sigma_d) ** 2)
+            return jnp.sum(jnp.where(vs, sv, 0.0)) / jnp.maximum(jnp.sum(vs), 1)
+
+        off = p.drift_offsets
+        penalty = 1e-3 * jnp.hypot(off[:, 0], off[:, 1]) + 1e-3 * jnp.abs(off[:, 2])
+        best = cands[jnp.argmax(jax.vmap(coarse)(cands) - penalty)]
+        mine = window_score(pose, wpts, wv, wo)
+        return best, window_score(best, wpts, wv, wo) / jnp.maximum(mine, 1e-6)
+
     return Matching(score, local_score, correlative, wide_correlative, global_candidates,
-                    global_search, window_score, window_search)
+                    global_search, window_score, window_search, drift_search)

@@ -98,13 +98,14 @@ class _Parts(NamedTuple):
     local_map: Any
     window_score: Any
     window_search: Any
+    drift_search: Any
 
 
 def _build(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> _Parts:
     m = build_matching(maps, k, p)
     w = build_window(maps, k, p)
     return _Parts(m.score, m.correlative, m.wide_correlative, m.global_search, w.solve,
-                  w.local_map, m.window_score, m.window_search)
+                  w.local_map, m.window_score, m.window_search, m.drift_search)
 
 
 class BatchInfo(NamedTuple):
@@ -141,6 +142,7 @@ class Ring(NamedTuple):
     valid: Any        # (K, P)
     odom: Any         # (K, 3) their odometry poses
     last_odom: Any    # (3,) the newest node's odometry pose
+    nodes: Any        # () int, nodes added so far
 
 
 class Track(NamedTuple):
@@ -165,6 +167,7 @@ class Candidate(NamedTuple):
     tracked_sum: Any  # () ... and the tracked pose's
     tracked_fails: Any  # () int, nodes where the tracked pose failed meanwhile
     need: Any         # () ratio of the sums to win
+    length: Any       # () int, nodes to verify
     is_reloc: Any     # () bool, a relocalization (needs the tracked pose to fail too)
     is_offer: Any     # () bool, offered from outside (counted as a relocalization)
 
@@ -194,8 +197,8 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
 
     def one_start(st, shared, new_shared, inp):
         win_pose, slot_ok, prior, psig, last_pose, typical, bad = st
-        _, _, _, last_odom = shared
-        wpts, wv, wo, _ = new_shared
+        last_odom = shared.last_odom
+        wpts, wv, wo = new_shared[:3]
         pts, valid, odom = inp
         pred = se2.compose(last_pose, se2.between(last_odom, odom))
         local = None
@@ -258,10 +261,10 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         states, hyp, shared = carry
         pts, valid, odom, over, hold, wide, offer, offered = inp
         inp = (pts, valid, odom)
-        wpts, wv, wo, last_odom = shared
+        wpts, wv, wo, last_odom, nodes = shared
         new_shared = Ring(jnp.concatenate([wpts[1:], pts[None]]),
                           jnp.concatenate([wv[1:], valid[None]]),
-                          jnp.concatenate([wo[1:], odom[None]]), odom)
+                          jnp.concatenate([wo[1:], odom[None]]), odom, nodes + 1)
         ring = new_shared[:3]
         if over is not None:
             def widen(o):
@@ -283,7 +286,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
-        cand, on, age, csum, msum, mfail, need, is_reloc, is_offer = hyp
+        cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer = hyp
         if k.verify:
             # The candidates tracked side by side: the same node, their own windows.
             def verify(args):
@@ -297,7 +300,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 # The tracked pose's own failures meanwhile: after a kidnapping it keeps
                 # failing, after a false alarm it recovers once the clutter is behind.
                 mfail = jnp.where(on & (states.bad > 0), mfail + 1, mfail)
-                done = on & (age >= p.verify_nodes)
+                done = on & (age >= length)
                 still = ~is_reloc | (mfail >= p.verify_fail_nodes)
                 win = done & (csum > need * msum) & still
                 return (cand, on & ~done, age, csum, msum, mfail), win, (c_est, c_cov, c_sc,
@@ -334,15 +337,16 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                                           jnp.where(take, z, csum), jnp.where(take, z, msum),
                                           jnp.where(take, 0, mfail))
             need = jnp.where(take, p.offer_check, need)
+            length = jnp.where(take, p.verify_nodes, length)
             is_reloc, is_offer = is_reloc & ~take, is_offer | take
-        hyp = Candidate(cand, on, age, csum, msum, mfail, need, is_reloc, is_offer)
+        hyp = Candidate(cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer)
         if k.relocalize:
             # A lost start (with no candidate under way) searches the whole map.
             lost = (states.bad >= p.fail_nodes) & ~hyp.on
 
             def reset(args):
                 states, est, sc, hyp, _ = args
-                cand, on, age, csum, msum, mfail, need, is_reloc, is_offer = hyp
+                cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer = hyp
                 pose, sg = parts.window_search(*ring)
                 st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
                 sc2 = parts.score(field, pose, pts, valid)
@@ -365,6 +369,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                     hyp = Candidate(cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
                                     jnp.where(accept, z, msum), jnp.where(accept, 0, mfail),
                                     jnp.where(accept, p.verify_check, need),
+                                    jnp.where(accept, p.verify_nodes, length),
                                     is_reloc | accept, is_offer & ~accept)
                     return states, est, sc, hyp, jnp.zeros_like(accept)
                 states = Track(*(pick(accept, a, b) for a, b in zip(states, new_st)))
@@ -373,6 +378,37 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
             states, est, sc, hyp, jumped = jax.lax.cond(
                 lost.any(), reset, lambda a: a, (states, est, sc, hyp, jnp.zeros_like(lost)))
             reloc = reloc | jumped
+        if k.drift:
+            # The drift check (``GBLConfig.drift_check``): every ``drift_every`` nodes, a
+            # start with no candidate under way looks around its pose for one that explains
+            # the newest nodes clearly better; the tracked window moved onto it is verified
+            # beside the tracked one.
+            def drift(hyp):
+                best, ratio = jax.vmap(lambda q: parts.drift_search(q, *ring))(est)
+                d = se2.between(est, best)
+                other = (jnp.hypot(d[:, 0], d[:, 1]) > p.drift_same_xy) | \
+                    (jnp.abs(d[:, 2]) > p.drift_same_yaw)
+                # Not while the tracked pose fails: that is the global search's case (a
+                # kidnapping), and a candidate under way would hold it off.
+                take = ~hyp.on & (states.bad == 0) & other & (ratio > p.drift_check)
+                # The correction carries the whole window (and its prior) along.
+                corr = se2.compose(best, se2.inverse(est))                       # (S, 3)
+                moved = states._replace(
+                    win_pose=se2.compose(corr[:, None], states.win_pose),
+                    prior=se2.compose(corr, states.prior), last_pose=best,
+                    typical=jax.vmap(lambda q: parts.score(field, q, pts, valid))(best),
+                    bad=jnp.zeros_like(states.bad))
+                z = jnp.zeros_like(hyp.score_sum)
+                return Candidate(select(take, moved, hyp.track), hyp.on | take,
+                                 jnp.where(take, 0, hyp.age), jnp.where(take, z, hyp.score_sum),
+                                 jnp.where(take, z, hyp.tracked_sum),
+                                 jnp.where(take, 0, hyp.tracked_fails),
+                                 jnp.where(take, p.drift_verify, hyp.need),
+                                 jnp.where(take, p.drift_verify_nodes, hyp.length),
+                                 hyp.is_reloc & ~take, hyp.is_offer & ~take)
+
+            due = (nodes % k.drift_every == k.drift_every - 1) & (~hyp.on).any()
+            hyp = jax.lax.cond(due, drift, lambda h: h, hyp)
         return Carry(states, hyp, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
 
     def init(init_poses, points0, valid0, odom0):
@@ -400,11 +436,12 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 init_poses = searched
         states = start(init_poses)
         shared = Ring(jnp.zeros((K, n, 2), jnp.float32), jnp.zeros((K, n), bool),
-                      jnp.tile(odom0, (K, 1)), odom0)
+                      jnp.tile(odom0, (K, 1)), odom0, jnp.int32(0))
         # The candidates (see ``verify``); at the start, the wide search's pose.
         z = jnp.zeros(s, jnp.float32)
         hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
-                        jnp.full(s, p.init_check, jnp.float32), jnp.zeros(s, bool),
+                        jnp.full(s, p.init_check, jnp.float32),
+                        jnp.full(s, p.verify_nodes, jnp.int32), jnp.zeros(s, bool),
                         jnp.zeros(s, bool))
         return Carry(states, hyp, shared)
 

@@ -206,3 +206,28 @@ def test_the_drift_check_brings_a_window_stuck_off_the_truth_back(drive):
         errs[check] = np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T)
     assert errs[0.0][50:100].max() > 0.2                    # stuck without the check
     assert errs[1.25][70:].max() < 0.1                      # back on the truth with it
+
+
+@pytest.mark.parametrize("offset", [(3.0, 0.0, 0.0), (2.0, -2.0, 0.5)])
+def test_the_global_check_finds_a_start_at_the_wrong_place(drive, offset):
+    # A start metres off: the score memory begins at the wrong place's score, so the
+    # failure test never fires (without the global check the track is still metres off 100
+    # scans later); the periodic global search's pose explains the window far better, is
+    # verified beside the tracked one and replaces it (counted as a relocalization).
+    _, pgbm, truth, odom, pts, valid = drive
+    field = probability_field(pgbm)
+    init = jnp.asarray(truth[0] + np.array(offset), jnp.float32)
+    args = (jnp.asarray(pts), jnp.asarray(valid), jnp.asarray(odom, jnp.float32))
+    cfg = GBLConfig()
+    out = {}
+    for check in (0.0, cfg.global_check):
+        est, info = make_tracker(field, GBLConfig(global_check=check))(init, *args)
+        out[check] = (np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T),
+                      np.flatnonzero(np.asarray(info.relocalized)))
+    err, reloc = out[0.0]
+    assert err[100] > 1.0
+    err, reloc = out[cfg.global_check]
+    # The first check runs at node global_every, the verification takes verify_nodes more;
+    # a node every 0.2 m is every 2nd scan here.
+    assert len(reloc) >= 1 and reloc[0] <= 2 * (cfg.global_every + cfg.verify_nodes) + 4
+    assert err[reloc[0] + 5:].max() < 0.1

@@ -65,3 +65,9 @@ drift_yaw_step_deg: 2.0
 drift_points: 60        # points per node scoring the grid (max-filtered map)
 drift_verify: 1.2       # the moved window wins with a mean score 1.2x higher
 drift_verify_nodes: 15  # ... over this many nodes
+global_check: 1.5       # every global_every nodes the global search runs without an alarm;
+global_every: 25        # its pose, another place that explains the newest reloc_window
+                        # nodes 1.5x better than the tracked pose, is a candidate verified
+                        # like a relocalization (verify_check) but without the failure
+                        # requirement: a wrong hand-off, a kidnapping the score memory got
+                        # used to; 0: no global check

@@ -128,6 +128,14 @@ class GBLConfig:
     drift_points: int = 60
     drift_verify: float = 1.2
     drift_verify_nodes: int = 15      # ... over this many nodes
+    # Global check: every ``global_every`` nodes the global search runs even without an
+    # alarm (once for all starts); its pose, when it is another place (``reloc_same_*``) and
+    # explains the newest ``reloc_window`` nodes ``global_check`` times better than a start's
+    # tracked pose, is a candidate verified like a relocalization but without the failure
+    # requirement (``verify_check``).  A wrong hand-off or a kidnapping that the score
+    # memory has got used to is found this way.  0: no global check.
+    global_check: float = 1.5
+    global_every: int = 25
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -138,7 +146,7 @@ class GBLConfig:
         if not isinstance(self.reloc_window, int) or self.reloc_window < 1:
             raise ParameterError(f"reloc_window must be an integer >= 1 node (at most the "
                                  f"window is used), got {self.reloc_window!r}")
-        for name in ("drift_every", "drift_points", "drift_verify_nodes"):
+        for name in ("drift_every", "drift_points", "drift_verify_nodes", "global_every"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {v!r}")
@@ -150,7 +158,7 @@ class GBLConfig:
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("verify_check", "init_check", "verify_fail", "offer_check",
                      "handoff_check", "reloc_check", "drift_check", "drift_verify", "drift_xy",
-                     "drift_yaw_deg"):
+                     "drift_yaw_deg", "global_check"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0:
@@ -185,6 +193,8 @@ class GBLKernel:
     drift: bool = True                # drift_check > 0 (and verify)
     drift_every: int = 5
     drift_points: int = 60
+    global_check: bool = True         # global_check > 0 (and verify, relocalize)
+    global_every: int = 25
 
 
 class GBLParams(NamedTuple):
@@ -231,6 +241,7 @@ class GBLParams(NamedTuple):
     drift_same_xy: Any                # the correlative window: a pose within it is the same
     drift_same_yaw: Any
     drift_offsets: Any                # (D, 3) the drift check's poses around the tracked one
+    global_check: Any
 
 
 def offsets(xy_half: float, xy_step: float, yaw_half_deg: float, yaw_step_deg: float
@@ -261,7 +272,9 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         handoff_check=cfg.handoff_check > 0,
         offers=cfg.offer_check > 0 and cfg.verify_nodes > 0,
         drift=cfg.drift_check > 0 and cfg.verify_nodes > 0, drift_every=int(cfg.drift_every),
-        drift_points=int(cfg.drift_points))
+        drift_points=int(cfg.drift_points),
+        global_check=cfg.global_check > 0 and cfg.verify_nodes > 0 and bool(cfg.relocalize),
+        global_every=int(cfg.global_every))
     f = np.float32
     taps = np.exp(-0.5 * (np.arange(-2, 3) / max(cfg.local_map_blur, 1e-3)) ** 2)
     n_ref = int(round(cfg.reloc_xy / cfg.csm_xy_step / 2))
@@ -297,7 +310,8 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         drift_verify_nodes=np.int32(cfg.drift_verify_nodes),
         drift_same_xy=f(cfg.csm_xy), drift_same_yaw=f(math.radians(cfg.csm_yaw_deg)),
         drift_offsets=offsets(cfg.drift_xy, cfg.drift_xy_step, cfg.drift_yaw_deg,
-                              cfg.drift_yaw_step_deg))
+                              cfg.drift_yaw_step_deg),
+        global_check=f(cfg.global_check))
     return kernel, params
 
 

@@ -409,6 +409,30 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
 
             due = (nodes % k.drift_every == k.drift_every - 1) & (~hyp.on).any()
             hyp = jax.lax.cond(due, drift, lambda h: h, hyp)
+        if k.global_check:
+            # The global check (``GBLConfig.global_check``): every ``global_every`` nodes the
+            # global search's pose competes with every start that has no candidate.
+            def global_check(hyp):
+                pose, sg = parts.window_search(*ring)
+                st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
+                d = se2.between(est, jnp.broadcast_to(pose, est.shape))
+                other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
+                take = ~hyp.on & other & (sg > p.global_check * st_)
+                new = Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
+                            prior_sigma, pose, parts.score(field, pose, pts, valid), jnp.int32(0))
+                new = jax.tree_util.tree_map(
+                    lambda a: jnp.broadcast_to(a, (est.shape[0],) + a.shape), new)
+                z = jnp.zeros_like(hyp.score_sum)
+                return Candidate(select(take, new, hyp.track), hyp.on | take,
+                                 jnp.where(take, 0, hyp.age), jnp.where(take, z, hyp.score_sum),
+                                 jnp.where(take, z, hyp.tracked_sum),
+                                 jnp.where(take, 0, hyp.tracked_fails),
+                                 jnp.where(take, p.verify_check, hyp.need),
+                                 jnp.where(take, p.verify_nodes, hyp.length),
+                                 hyp.is_reloc & ~take, hyp.is_offer | take)
+
+            due = (nodes % k.global_every == k.global_every - 1) & (~hyp.on).any()
+            hyp = jax.lax.cond(due, global_check, lambda h: h, hyp)
         return Carry(states, hyp, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
 
     def init(init_poses, points0, valid0, odom0):

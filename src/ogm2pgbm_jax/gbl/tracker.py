@@ -242,6 +242,17 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         return jax.tree_util.tree_map(
             lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), old, new)
 
+    def begin(hyp, take, track, need, length, is_reloc, is_offer):
+        # ``hyp`` with the candidate ``track`` begun where ``take``: verified over ``length``
+        # nodes, winning at ``need`` times the tracked pose's mean score.
+        z = jnp.zeros_like(hyp.score_sum)
+        return Candidate(select(take, track, hyp.track), hyp.on | take,
+                         jnp.where(take, 0, hyp.age), jnp.where(take, z, hyp.score_sum),
+                         jnp.where(take, z, hyp.tracked_sum), jnp.where(take, 0, hyp.tracked_fails),
+                         jnp.where(take, need, hyp.need), jnp.where(take, length, hyp.length),
+                         jnp.where(take, is_reloc, hyp.is_reloc),
+                         jnp.where(take, is_offer, hyp.is_offer))
+
     def step(carry, inp):
         if inp[-1] is None:
             return real_step(carry, inp[:-1])
@@ -331,22 +342,15 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                           jnp.zeros_like(cand.slot_ok).at[:, -1].set(True), offer,
                           jnp.broadcast_to(prior_sigma, offer.shape), offer, osc,
                           jnp.zeros_like(cand.bad))
-            cand = select(take, new_c, cand)
-            z = jnp.zeros_like(csum)
-            on, age, csum, msum, mfail = (on | take, jnp.where(take, 0, age),
-                                          jnp.where(take, z, csum), jnp.where(take, z, msum),
-                                          jnp.where(take, 0, mfail))
-            need = jnp.where(take, p.offer_check, need)
-            length = jnp.where(take, p.verify_nodes, length)
-            is_reloc, is_offer = is_reloc & ~take, is_offer | take
         hyp = Candidate(cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer)
+        if offer is not None and k.offers:
+            hyp = begin(hyp, take, new_c, p.offer_check, p.verify_nodes, False, True)
         if k.relocalize:
             # A lost start (with no candidate under way) searches the whole map.
             lost = (states.bad >= p.fail_nodes) & ~hyp.on
 
             def reset(args):
                 states, est, sc, hyp, _ = args
-                cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer = hyp
                 pose, sg = parts.window_search(*ring)
                 st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
                 sc2 = parts.score(field, pose, pts, valid)
@@ -364,13 +368,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 states = states._replace(bad=jnp.where(lost, 0, states.bad).astype(jnp.int32))
                 if k.verify:
                     # ... which is then tracked beside it (see ``verify``).
-                    cand = Track(*(pick(accept, a, b) for a, b in zip(cand, new_st)))
-                    z = jnp.zeros_like(csum)
-                    hyp = Candidate(cand, on | accept, jnp.where(accept, 0, age), jnp.where(accept, z, csum),
-                                    jnp.where(accept, z, msum), jnp.where(accept, 0, mfail),
-                                    jnp.where(accept, p.verify_check, need),
-                                    jnp.where(accept, p.verify_nodes, length),
-                                    is_reloc | accept, is_offer & ~accept)
+                    hyp = begin(hyp, accept, new_st, p.verify_check, p.verify_nodes, True, False)
                     return states, est, sc, hyp, jnp.zeros_like(accept)
                 states = Track(*(pick(accept, a, b) for a, b in zip(states, new_st)))
                 return states, pick(accept, est, pose), jnp.where(accept, sc2, sc), hyp, accept
@@ -398,14 +396,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                     prior=se2.compose(corr, states.prior), last_pose=best,
                     typical=jax.vmap(lambda q: parts.score(field, q, pts, valid))(best),
                     bad=jnp.zeros_like(states.bad))
-                z = jnp.zeros_like(hyp.score_sum)
-                return Candidate(select(take, moved, hyp.track), hyp.on | take,
-                                 jnp.where(take, 0, hyp.age), jnp.where(take, z, hyp.score_sum),
-                                 jnp.where(take, z, hyp.tracked_sum),
-                                 jnp.where(take, 0, hyp.tracked_fails),
-                                 jnp.where(take, p.drift_verify, hyp.need),
-                                 jnp.where(take, p.drift_verify_nodes, hyp.length),
-                                 hyp.is_reloc & ~take, hyp.is_offer & ~take)
+                return begin(hyp, take, moved, p.drift_verify, p.drift_verify_nodes, False, False)
 
             due = (nodes % k.drift_every == k.drift_every - 1) & (~hyp.on).any()
             hyp = jax.lax.cond(due, drift, lambda h: h, hyp)
@@ -422,14 +413,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                             prior_sigma, pose, parts.score(field, pose, pts, valid), jnp.int32(0))
                 new = jax.tree_util.tree_map(
                     lambda a: jnp.broadcast_to(a, (est.shape[0],) + a.shape), new)
-                z = jnp.zeros_like(hyp.score_sum)
-                return Candidate(select(take, new, hyp.track), hyp.on | take,
-                                 jnp.where(take, 0, hyp.age), jnp.where(take, z, hyp.score_sum),
-                                 jnp.where(take, z, hyp.tracked_sum),
-                                 jnp.where(take, 0, hyp.tracked_fails),
-                                 jnp.where(take, p.verify_check, hyp.need),
-                                 jnp.where(take, p.verify_nodes, hyp.length),
-                                 hyp.is_reloc & ~take, hyp.is_offer | take)
+                return begin(hyp, take, new, p.verify_check, p.verify_nodes, False, True)
 
             due = (nodes % k.global_every == k.global_every - 1) & (~hyp.on).any()
             hyp = jax.lax.cond(due, global_check, lambda h: h, hyp)

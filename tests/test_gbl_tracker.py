@@ -231,3 +231,16 @@ def test_the_global_check_finds_a_start_at_the_wrong_place(drive, offset):
     # a node every 0.2 m is every 2nd scan here.
     assert len(reloc) >= 1 and reloc[0] <= 2 * (cfg.global_every + cfg.verify_nodes) + 4
     assert err[reloc[0] + 5:].max() < 0.1
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("drift_every", 0, "drift_every must be an integer >= 1"),
+    ("global_every", 0, "global_every must be an integer >= 1"),
+    ("drift_points", 2.5, "drift_points must be an integer >= 1"),
+    ("drift_check", -1.0, "drift_check must be a number >= 0"),
+    ("global_check", float("nan"), "global_check must be a number >= 0"),
+    ("drift_xy_step", 0.0, "drift_xy_step must be > 0"),
+])
+def test_bad_drift_and_global_check_parameters_are_one_line_errors(field, value, match):
+    with pytest.raises(ParameterError, match=match):
+        GBLConfig(**{field: value})

@@ -161,19 +161,22 @@ def test_the_step_form_is_the_batched_tracker_on_one_start(drive):
     np.testing.assert_allclose(est[off, :2], moved[off, :2], atol=1e-4)
 
 
-def test_drift_search_finds_the_pose_the_window_was_seen_from(drive):
+@pytest.mark.parametrize("free_space", [False, True])
+def test_drift_search_finds_the_pose_the_window_was_seen_from(drive, free_space):
     # The drift check scores the newest nodes (placed by the odometry) at poses on a grid
     # around the tracked one: from a pose that is a grid offset away from the truth it finds
     # the truth (within a grid step) and reports it explains the window clearly better; at
-    # the truth it finds nothing better.
+    # the truth it finds nothing better.  With the free-space check it ranks the grid's
+    # separate peaks by the score times the free-space factor: the same holds.
     from ogm2pgbm_jax.gbl.config import split_config
     from ogm2pgbm_jax.gbl.matching import build_matching, prepare_maps
 
-    _, pgbm, truth, _, pts, valid = drive
+    grid, pgbm, truth, _, pts, valid = drive
     cfg = GBLConfig()
     kernel, params = split_config(cfg)
-    maps = prepare_maps(probability_field(pgbm), cfg)
+    maps = prepare_maps(probability_field(pgbm), cfg, grid=grid if free_space else None)
     m = build_matching(maps, kernel, params)
+    assert (m.free_space_factor is not None) == free_space
     idx = np.arange(0, 20 * cfg.window, 20)                 # 2 m between nodes, 10 nodes
     wpts, wv = jnp.asarray(pts[idx]), jnp.asarray(valid[idx])
     wo = jnp.asarray(truth[idx], jnp.float32)                # perfect odometry
@@ -190,22 +193,60 @@ def test_drift_search_finds_the_pose_the_window_was_seen_from(drive):
     assert np.hypot(d[0], d[1]) <= cfg.drift_xy_step + 1e-6 and float(ratio) < 1.1
 
 
-def test_the_drift_check_brings_a_window_stuck_off_the_truth_back(drive):
+@pytest.mark.parametrize("free_space", [False, True])
+def test_the_drift_check_brings_a_window_stuck_off_the_truth_back(drive, free_space):
     # Without the correlative search and the wide start search the window starts 0.6 m off
     # and Levenberg-Marquardt alone stays there for a long stretch (the failure test sees a
     # steady score, so it never fires); the drift check finds the truth and its moved window
-    # wins the verification.
-    _, pgbm, truth, odom, pts, valid = drive
+    # wins the verification -- with the free-space check (the grid given) as without it.
+    grid, pgbm, truth, odom, pts, valid = drive
     field = probability_field(pgbm)
     init = jnp.asarray(truth[0] + np.array([-0.5, 0.3, 0.05]), jnp.float32)
     args = (jnp.asarray(pts), jnp.asarray(valid), jnp.asarray(odom, jnp.float32))
     errs = {}
     for check in (0.0, 1.25):
-        track = make_tracker(field, GBLConfig(csm=False, init_search_xy=0.0, drift_check=check))
+        track = make_tracker(field, GBLConfig(csm=False, init_search_xy=0.0, drift_check=check),
+                             grid=grid if free_space else None)
         est, _ = track(init, *args)
         errs[check] = np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T)
     assert errs[0.0][50:100].max() > 0.2                    # stuck without the check
     assert errs[1.25][70:].max() < 0.1                      # back on the truth with it
+
+
+def test_the_free_space_factor_counts_the_beams_that_cross_a_wall():
+    # One wall (the cells of x in [3.0, 3.05) m) in a 5 m room; from (1, 2.5) facing it, the
+    # beams within +-30 deg meet its face at 2 / cos(angle).  Beams ending 0.6 m behind the
+    # face cross it, beams ending before it or 0.1 m into it (within free_space_tol) do not,
+    # invalid beams do not count: the factor is 1 - free_space x crossing / valid.
+    from ogm2pgbm_jax.gbl.config import split_config
+    from ogm2pgbm_jax.gbl.matching import build_matching, prepare_maps
+    from ogm2pgbm_jax.maps.field import distance_target
+    from ogm2pgbm_jax.maps.grid import OccupancyGrid
+
+    data = np.zeros((100, 100), np.int8)
+    data[:, 60] = 100
+    grid = OccupancyGrid(data, 0.05, (0.0, 0.0, 0.0))
+    ang = np.radians(np.linspace(-30.0, 30.0, 40))
+    face = 2.0 / np.cos(ang)
+    kind = np.arange(40) % 4                   # 0: before, 1: just into, 2: behind, 3: invalid
+    r = np.select([kind == 0, kind == 1, kind == 2], [face - 0.5, face + 0.1, face + 0.6], 9.0)
+    pts = np.c_[r * np.cos(ang), r * np.sin(ang)].astype(np.float32)
+    valid = kind != 3
+    for weight in (1.0, 2.0):
+        cfg = GBLConfig(free_space=weight)
+        kernel, params = split_config(cfg, "distance")
+        maps = prepare_maps(distance_target(grid, 1.0), cfg, "distance", grid)
+        factor = build_matching(maps, kernel, params).free_space_factor
+        pose = jnp.asarray([1.0, 2.5, 0.0], jnp.float32)
+        got = float(jax.jit(factor)(pose, jnp.asarray(pts), jnp.asarray(valid)))
+        assert got == pytest.approx(max(1.0 - weight * (kind == 2).sum() / valid.sum(), 0.0),
+                                    abs=1e-6)
+        # Turned away from the wall, no beam crosses it.
+        back = jnp.asarray([1.0, 2.5, np.pi], jnp.float32)
+        assert float(jax.jit(factor)(back, jnp.asarray(pts), jnp.asarray(valid))) == 1.0
+    # Without a grid there is no check.
+    assert build_matching(prepare_maps(distance_target(grid, 1.0), cfg, "distance"), kernel,
+                          params).free_space_factor is None
 
 
 @pytest.mark.parametrize("offset", [(3.0, 0.0, 0.0), (2.0, -2.0, 0.5)])
@@ -240,6 +281,11 @@ def test_the_global_check_finds_a_start_at_the_wrong_place(drive, offset):
     ("drift_check", -1.0, "drift_check must be a number >= 0"),
     ("global_check", float("nan"), "global_check must be a number >= 0"),
     ("drift_xy_step", 0.0, "drift_xy_step must be > 0"),
+    ("free_space", -0.5, "free_space must be a number >= 0"),
+    ("free_space_tol", float("inf"), "free_space_tol must be a number >= 0"),
+    ("drift_peaks", 0, "drift_peaks must be an integer >= 1"),
+    ("drift_early", "1.5", "drift_early must be a number >= 0"),
+    ("drift_early_nodes", 0, "drift_early_nodes must be an integer >= 1"),
 ])
 def test_bad_drift_and_global_check_parameters_are_one_line_errors(field, value, match):
     with pytest.raises(ParameterError, match=match):

@@ -128,6 +128,10 @@ class GBLConfig:
     drift_points: int = 60
     drift_verify: float = 1.2
     drift_verify_nodes: int = 15      # ... over this many nodes
+    # ... or already after ``drift_early_nodes`` nodes with a mean score ``drift_early``
+    # times higher; one that is no better by then is dropped (0: neither).
+    drift_early: float = 1.5
+    drift_early_nodes: int = 5
     # Global check: every ``global_every`` nodes the global search runs even without an
     # alarm (once for all starts); its pose, when it is another place (``reloc_same_*``) and
     # explains the newest ``reloc_window`` nodes ``global_check`` times better than a start's
@@ -136,6 +140,20 @@ class GBLConfig:
     # memory has got used to is found this way.  0: no global check.
     global_check: float = 1.5
     global_every: int = 25
+    # Free-space check: a beam cannot pass through a wall (clutter, debris and people only
+    # shorten beams), so a pose from which many beams cross an obstacle of the occupancy grid
+    # more than ``free_space_tol`` before their ends is wrong, however well its points land
+    # on walls behind.  Where two poses compete, a score is multiplied by ``1 - free_space
+    # x`` that share of beams (at least 0): both poses' scores where they lie near each other
+    # (the drift check, which ranks the ``drift_peaks`` best separate peaks of its grid this
+    # way, and the verification of its and the start's candidates), only the candidate's
+    # where it comes from elsewhere (relocalization, the global and hand-off checks, their
+    # verification): where walls have collapsed the truth's beams cross the map's walls
+    # too, so the factor may hold a far candidate back but never push one forward.  Needs
+    # the occupancy grid (``run_gbl(..., grid=)``); 0 or no grid: off.
+    free_space: float = 2.0
+    free_space_tol: float = 0.3
+    drift_peaks: int = 8
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -146,7 +164,8 @@ class GBLConfig:
         if not isinstance(self.reloc_window, int) or self.reloc_window < 1:
             raise ParameterError(f"reloc_window must be an integer >= 1 node (at most the "
                                  f"window is used), got {self.reloc_window!r}")
-        for name in ("drift_every", "drift_points", "drift_verify_nodes", "global_every"):
+        for name in ("drift_every", "drift_points", "drift_verify_nodes", "global_every",
+                     "drift_peaks", "drift_early_nodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {v!r}")
@@ -158,7 +177,8 @@ class GBLConfig:
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("verify_check", "init_check", "verify_fail", "offer_check",
                      "handoff_check", "reloc_check", "drift_check", "drift_verify", "drift_xy",
-                     "drift_yaw_deg", "global_check"):
+                     "drift_yaw_deg", "global_check", "free_space", "free_space_tol",
+                     "drift_early"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0:
@@ -195,6 +215,8 @@ class GBLKernel:
     drift_points: int = 60
     global_check: bool = True         # global_check > 0 (and verify, relocalize)
     global_every: int = 25
+    free_space: bool = True           # free_space > 0 (and an occupancy grid, prepare_maps)
+    drift_peaks: int = 8
 
 
 class GBLParams(NamedTuple):
@@ -241,7 +263,13 @@ class GBLParams(NamedTuple):
     drift_same_xy: Any                # the correlative window: a pose within it is the same
     drift_same_yaw: Any
     drift_offsets: Any                # (D, 3) the drift check's poses around the tracked one
+    drift_early: Any
+    drift_early_nodes: Any            # int32; never (2**30) when drift_early is 0
     global_check: Any
+    free_space: Any
+    free_space_tol: Any
+    drift_peak_xy: Any                # a drift peak's neighbourhood: 2.5 grid steps
+    drift_peak_yaw: Any
 
 
 def offsets(xy_half: float, xy_step: float, yaw_half_deg: float, yaw_step_deg: float
@@ -274,7 +302,8 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         drift=cfg.drift_check > 0 and cfg.verify_nodes > 0, drift_every=int(cfg.drift_every),
         drift_points=int(cfg.drift_points),
         global_check=cfg.global_check > 0 and cfg.verify_nodes > 0 and bool(cfg.relocalize),
-        global_every=int(cfg.global_every))
+        global_every=int(cfg.global_every), free_space=cfg.free_space > 0,
+        drift_peaks=int(cfg.drift_peaks))
     f = np.float32
     taps = np.exp(-0.5 * (np.arange(-2, 3) / max(cfg.local_map_blur, 1e-3)) ** 2)
     n_ref = int(round(cfg.reloc_xy / cfg.csm_xy_step / 2))
@@ -311,7 +340,11 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         drift_same_xy=f(cfg.csm_xy), drift_same_yaw=f(math.radians(cfg.csm_yaw_deg)),
         drift_offsets=offsets(cfg.drift_xy, cfg.drift_xy_step, cfg.drift_yaw_deg,
                               cfg.drift_yaw_step_deg),
-        global_check=f(cfg.global_check))
+        drift_early=f(cfg.drift_early),
+        drift_early_nodes=np.int32(cfg.drift_early_nodes if cfg.drift_early > 0 else 1 << 30),
+        global_check=f(cfg.global_check), free_space=f(cfg.free_space),
+        free_space_tol=f(cfg.free_space_tol), drift_peak_xy=f(2.5 * cfg.drift_xy_step),
+        drift_peak_yaw=f(math.radians(2.5 * cfg.drift_yaw_step_deg)))
     return kernel, params
 
 

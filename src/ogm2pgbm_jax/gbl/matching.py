@@ -15,6 +15,7 @@ import numpy as np
 from .. import se2
 from ..errors import ParameterError
 from ..maps.field import Field, sample
+from ..sensors.raycast import RayCastMap, cast_rays, ray_cast_map
 from .config import GBLConfig, GBLKernel, GBLParams
 from .residuals import _move
 
@@ -24,7 +25,8 @@ class GBLMaps(NamedTuple):
     the same size runs the same program): the scored ``field``, its max-filtered copies for
     the correlative search (``csm``) and the global search (``coarse``), the global search's
     grid poses over the free space (padded to a multiple of :data:`GLOBAL_BUCKET`, ``global_ok``
-    marks the real ones) and half the local map's side (m)."""
+    marks the real ones), half the local map's side (m) and the occupancy grid's ray-casting
+    map for the free-space check (``GBLConfig.free_space``; None without a grid)."""
 
     field: Field
     csm: Field
@@ -32,6 +34,7 @@ class GBLMaps(NamedTuple):
     global_poses: Any     # (G, 3)
     global_ok: Any        # (G,) bool
     local_half: Any       # ()
+    occupancy: RayCastMap | None = None
 
 
 #: The global search's grid poses are padded to a multiple of this, so maps of one size
@@ -39,11 +42,13 @@ class GBLMaps(NamedTuple):
 GLOBAL_BUCKET = 4096
 
 
-def prepare_maps(field: Field, cfg: GBLConfig, mode: str = "probability") -> GBLMaps:
+def prepare_maps(field: Field, cfg: GBLConfig, mode: str = "probability",
+                 grid: Any = None) -> GBLMaps:
     """The :class:`GBLMaps` of ``field`` for ``cfg`` (numpy, once per map): the correlative
     search scores on a copy max-filtered over one search step (a wider basin), the global
     search on one filtered over its grid step, at poses on a ``reloc_xy`` grid over the free
-    space times ``reloc_yaw_deg`` yaws."""
+    space times ``reloc_yaw_deg`` yaws; with an occupancy ``grid`` (the OGM the PGBM was
+    built from, in the same frame) and ``free_space`` > 0, its ray-casting map."""
     if mode not in ("probability", "distance"):
         raise ParameterError(f"mode must be 'probability' or 'distance', got {mode!r}")
     vals = np.asarray(field.values)
@@ -71,8 +76,9 @@ def prepare_maps(field: Field, cfg: GBLConfig, mode: str = "probability") -> GBL
     kc = 2 * step_cells + 1
     coarse = field._replace(values=jnp.asarray(filt(vals, np.ones((kc, kc), np.uint8))))
     half = np.float32(0.5 * int(cfg.local_map_cells) * res)
+    occupancy = ray_cast_map(grid) if grid is not None and cfg.free_space > 0 else None
     return GBLMaps(field, csm_field, coarse, jnp.asarray(poses), jnp.asarray(ok),
-                   jnp.asarray(half))
+                   jnp.asarray(half), occupancy)
 
 
 class Matching(NamedTuple):
@@ -80,7 +86,9 @@ class Matching(NamedTuple):
     points), ``local_score`` (the better of the map and a local map per point),
     ``correlative(pred, pts, valid, local=None)``, ``wide_correlative`` (a start's wider
     search), ``global_candidates`` / ``global_search`` (one scan over the whole map),
-    ``window_score`` / ``window_search`` (the same ranked on the window's newest nodes)."""
+    ``window_score`` / ``window_search`` (the same ranked on the window's newest nodes),
+    ``drift_search`` (the drift check) and ``free_space_factor`` (the free-space check's
+    factor on a node's score; None when the check is off)."""
 
     score: Any
     local_score: Any
@@ -91,6 +99,7 @@ class Matching(NamedTuple):
     window_score: Any
     window_search: Any
     drift_search: Any
+    free_space_factor: Any = None
 
 
 def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
@@ -98,6 +107,23 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
     are traced), see :class:`Matching`."""
     mode, field, csm_field = k.mode, maps.field, maps.csm
     candidates, wide = p.csm_offsets, p.wide_offsets
+    free = k.free_space and maps.occupancy is not None
+
+    def free_space_factor(poses, pts, valid):
+        """The free-space check (``GBLConfig.free_space``): ``1 - free_space x`` the share of
+        the valid points ``pts`` (..., P, 2) seen from ``poses`` (..., 3) whose beam crosses
+        an obstacle of the occupancy grid more than ``free_space_tol`` before its end (a
+        beam cannot pass through a wall: clutter and people only shorten beams), at least
+        0; one number over all of them."""
+        r = jnp.hypot(pts[..., 0], pts[..., 1])
+        ang = poses[..., None, 2] + jnp.arctan2(pts[..., 1], pts[..., 0])
+        rays = jnp.concatenate([jnp.broadcast_to(poses[..., None, :2], pts.shape),
+                                ang[..., None]], -1).reshape(-1, 3)
+        reach = jnp.max(jnp.where(valid, r, 0.0)) + 1e-3
+        e = cast_rays(maps.occupancy, rays, jnp.zeros(1, jnp.float32), reach).reshape(r.shape)
+        through = valid & (r > e + p.free_space_tol)
+        share = jnp.sum(through) / jnp.maximum(jnp.sum(valid), 1)
+        return jnp.maximum(1.0 - p.free_space * share, 0.0)
 
     def score(f, pose, pts, valid):
         v = sample(f, _move(pose, pts))
@@ -179,22 +205,27 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
 
     M = k.reloc_window
 
-    def window_score(pose, wpts, wv, wo):
+    def window_score(pose, wpts, wv, wo, free_space=False):
         """Mean score of the newest ``reloc_window`` node scans of the ring (``wpts`` (K, P,
         2), ``wv`` (K, P), ``wo`` (K, 3) odometry) when the newest node is at ``pose`` and
-        the others where the odometry puts them relative to it."""
+        the others where the odometry puts them relative to it; with ``free_space`` (and the
+        check on) times their free-space factor."""
         rel = se2.between(wo[-1][None], wo[-M:])                                # (M, 3)
         poses = se2.compose(jnp.broadcast_to(pose, rel.shape), rel)
         v = sample(field, _move(poses, wpts[-M:]))                              # (M, P)
         sv = v if mode == "probability" else jnp.exp(-0.5 * (v / p.sigma_d) ** 2)
         use = wv[-M:]
-        return jnp.sum(jnp.where(use, sv, 0.0)) / jnp.maximum(jnp.sum(use), 1)
+        mean = jnp.sum(jnp.where(use, sv, 0.0)) / jnp.maximum(jnp.sum(use), 1)
+        if free and free_space:
+            return mean * free_space_factor(poses, wpts[-M:], use)
+        return mean
 
     def window_search(wpts, wv, wo):
         """The global search on the ring's newest scan, its refined candidates ranked by
-        :func:`window_score`: ``(pose, window score)`` of the best."""
+        :func:`window_score` with the free-space factor: ``(pose, that score)`` of the
+        best."""
         poses = global_candidates(wpts[-1], wv[-1])
-        ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo))(poses)
+        ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo, True))(poses)
         i = jnp.argmax(ws)
         return poses[i], ws[i]
 
@@ -219,11 +250,32 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
             sv = v if mode == "probability" else jnp.exp(-0.5 * (v / p.sigma_d) ** 2)
             return jnp.sum(jnp.where(vs, sv, 0.0)) / jnp.maximum(jnp.sum(vs), 1)
 
-        off = p.drift_offsets
+        off = jnp.asarray(p.drift_offsets)
         penalty = 1e-3 * jnp.hypot(off[:, 0], off[:, 1]) + 1e-3 * jnp.abs(off[:, 2])
-        best = cands[jnp.argmax(jax.vmap(coarse)(cands) - penalty)]
-        mine = window_score(pose, wpts, wv, wo)
-        return best, window_score(best, wpts, wv, wo) / jnp.maximum(mine, 1e-6)
+        coarse_scores = jax.vmap(coarse)(cands) - penalty
+        # Both near the tracked pose, seeing much the same missing walls: both with the
+        # free-space factor.
+        mine = window_score(pose, wpts, wv, wo, True)
+        if not free:
+            best = cands[jnp.argmax(coarse_scores)]
+            return best, window_score(best, wpts, wv, wo) / jnp.maximum(mine, 1e-6)
+
+        # With the free-space check the coarse best may be the slid pose itself (the map
+        # alone prefers it): the ``drift_peaks`` best separate peaks of the coarse scores
+        # (each taken with its neighbourhood of ``drift_peak_xy`` / ``drift_peak_yaw``) are
+        # ranked by the window score with the free-space factor.
+        def peak(sc, _):
+            i = jnp.argmax(sc)
+            d = off - off[i]
+            near = (jnp.hypot(d[:, 0], d[:, 1]) < p.drift_peak_xy) & \
+                (jnp.abs(d[:, 2]) < p.drift_peak_yaw)
+            return jnp.where(near, -jnp.inf, sc), cands[i]
+
+        _, peaks = jax.lax.scan(peak, coarse_scores, None, length=k.drift_peaks)
+        ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo, True))(peaks)
+        i = jnp.argmax(ws)
+        return peaks[i], ws[i] / jnp.maximum(mine, 1e-6)
 
     return Matching(score, local_score, correlative, wide_correlative, global_candidates,
-                    global_search, window_score, window_search, drift_search)
+                    global_search, window_score, window_search, drift_search,
+                    free_space_factor if free else None)

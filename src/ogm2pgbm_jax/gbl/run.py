@@ -114,10 +114,10 @@ def _tracker(pgbm: Any, cfg: GBLConfig, mode: str, grid: Any):
     """:func:`~.tracker.track_batch` bound to ``pgbm``'s prepared maps and ``cfg``.  The
     prepared maps (numpy work) are kept for the last few maps; the compiled program is
     shared by every map of the same size and every config of the same kernel."""
-    key = (id(pgbm), id(grid) if mode == "distance" else None, cfg, mode)
+    key = (id(pgbm), id(grid) if mode == "distance" or cfg.free_space > 0 else None, cfg, mode)
     hit = _CACHE.get(key)
-    if hit is not None and hit[0] is pgbm:
-        return hit[1]
+    if hit is not None and hit[0] is pgbm and (key[1] is None or hit[1] is grid):
+        return hit[2]
     if mode == "distance":
         from ..maps.field import distance_target
 
@@ -126,10 +126,10 @@ def _tracker(pgbm: Any, cfg: GBLConfig, mode: str, grid: Any):
         field = distance_target(grid, 1.0)
     else:
         field = probability_field(pgbm)
-    track = make_batch_tracker(field, cfg, mode)
+    track = make_batch_tracker(field, cfg, mode, grid)
     if len(_CACHE) >= 4:
         _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[key] = (pgbm, track)
+    _CACHE[key] = (pgbm, grid, track)
     return track
 
 

@@ -59,6 +59,7 @@ one compiled function tracks any sequence of the same shape.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import partial
 from typing import Any, NamedTuple
@@ -99,13 +100,15 @@ class _Parts(NamedTuple):
     window_score: Any
     window_search: Any
     drift_search: Any
+    free_space_factor: Any    # None: no free-space check
 
 
 def _build(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> _Parts:
     m = build_matching(maps, k, p)
     w = build_window(maps, k, p)
     return _Parts(m.score, m.correlative, m.wide_correlative, m.global_search, w.solve,
-                  w.local_map, m.window_score, m.window_search, m.drift_search)
+                  w.local_map, m.window_score, m.window_search, m.drift_search,
+                  m.free_space_factor)
 
 
 class BatchInfo(NamedTuple):
@@ -170,6 +173,7 @@ class Candidate(NamedTuple):
     length: Any       # () int, nodes to verify
     is_reloc: Any     # () bool, a relocalization (needs the tracked pose to fail too)
     is_offer: Any     # () bool, offered from outside (counted as a relocalization)
+    is_drift: Any     # () bool, the drift check's (may end early, ``drift_early``)
 
 
 class Carry(NamedTuple):
@@ -242,7 +246,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         return jax.tree_util.tree_map(
             lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), old, new)
 
-    def begin(hyp, take, track, need, length, is_reloc, is_offer):
+    def begin(hyp, take, track, need, length, is_reloc, is_offer, is_drift=False):
         # ``hyp`` with the candidate ``track`` begun where ``take``: verified over ``length``
         # nodes, winning at ``need`` times the tracked pose's mean score.
         z = jnp.zeros_like(hyp.score_sum)
@@ -251,7 +255,8 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                          jnp.where(take, z, hyp.tracked_sum), jnp.where(take, 0, hyp.tracked_fails),
                          jnp.where(take, need, hyp.need), jnp.where(take, length, hyp.length),
                          jnp.where(take, is_reloc, hyp.is_reloc),
-                         jnp.where(take, is_offer, hyp.is_offer))
+                         jnp.where(take, is_offer, hyp.is_offer),
+                         jnp.where(take, is_drift, hyp.is_drift))
 
     def step(carry, inp):
         if inp[-1] is None:
@@ -297,7 +302,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
-        cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer = hyp
+        cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer, is_drift = hyp
         if k.verify:
             # The candidates tracked side by side: the same node, their own windows.
             def verify(args):
@@ -306,14 +311,31 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                     lambda st: one_start(st, shared, new_shared, inp))(cand)
                 cand = select(on, cand2, cand)
                 age = jnp.where(on, age + 1, age)
-                csum = jnp.where(on, csum + c_sc, csum)
-                msum = jnp.where(on, msum + sc, msum)
+                c_v, m_v = c_sc, sc
+                if parts.free_space_factor is not None:
+                    # The free-space check's factor of the node's beams: on the candidate,
+                    # and on the tracked pose too where the candidate lies near it (the
+                    # drift check's and the start's: both see much the same walls).  A
+                    # candidate from elsewhere is only held back by it: where walls have
+                    # collapsed the truth's beams cross the map's walls as well.
+                    fs = jax.vmap(lambda q: parts.free_space_factor(q, pts, valid))
+                    near = ~(is_reloc | is_offer)
+                    c_v, m_v = c_sc * fs(c_est), sc * jnp.where(near, fs(est), 1.0)
+                csum = jnp.where(on, csum + c_v, csum)
+                msum = jnp.where(on, msum + m_v, msum)
                 # The tracked pose's own failures meanwhile: after a kidnapping it keeps
                 # failing, after a false alarm it recovers once the clutter is behind.
                 mfail = jnp.where(on & (states.bad > 0), mfail + 1, mfail)
                 done = on & (age >= length)
                 still = ~is_reloc | (mfail >= p.verify_fail_nodes)
                 win = done & (csum > need * msum) & still
+                # The drift check's candidate, when already clearly better, wins early
+                # (``drift_early``): the slide it undoes counts as lost time; one that is no
+                # better by then is dropped, so the next drift check can start another.
+                soon = on & is_drift & (age >= p.drift_early_nodes)
+                early = soon & (csum > p.drift_early * msum)
+                win = win | early
+                done = done | early | (soon & (csum <= msum))
                 return (cand, on & ~done, age, csum, msum, mfail), win, (c_est, c_cov, c_sc,
                                                                          c_cost, c_its)
 
@@ -342,7 +364,8 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                           jnp.zeros_like(cand.slot_ok).at[:, -1].set(True), offer,
                           jnp.broadcast_to(prior_sigma, offer.shape), offer, osc,
                           jnp.zeros_like(cand.bad))
-        hyp = Candidate(cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer)
+        hyp = Candidate(cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer,
+                        is_drift)
         if offer is not None and k.offers:
             hyp = begin(hyp, take, new_c, p.offer_check, p.verify_nodes, False, True)
         if k.relocalize:
@@ -396,7 +419,8 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                     prior=se2.compose(corr, states.prior), last_pose=best,
                     typical=jax.vmap(lambda q: parts.score(field, q, pts, valid))(best),
                     bad=jnp.zeros_like(states.bad))
-                return begin(hyp, take, moved, p.drift_verify, p.drift_verify_nodes, False, False)
+                return begin(hyp, take, moved, p.drift_verify, p.drift_verify_nodes, False, False,
+                             True)
 
             due = (nodes % k.drift_every == k.drift_every - 1) & (~hyp.on).any()
             hyp = jax.lax.cond(due, drift, lambda h: h, hyp)
@@ -450,7 +474,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
                         jnp.full(s, p.init_check, jnp.float32),
                         jnp.full(s, p.verify_nodes, jnp.int32), jnp.zeros(s, bool),
-                        jnp.zeros(s, bool))
+                        jnp.zeros(s, bool), jnp.zeros(s, bool))
         return Carry(states, hyp, shared)
 
     return init, step, real_step
@@ -543,21 +567,30 @@ def track_online(kernel: GBLKernel, maps: GBLMaps, params: GBLParams, init_pose,
     return poses, info
 
 
-def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
+def _kernel_and_maps(field: Field, cfg: GBLConfig, mode: str, grid: Any):
+    kernel, params = split_config(cfg, mode)
+    maps = prepare_maps(field, cfg, mode, grid)
+    if maps.occupancy is None and kernel.free_space:
+        kernel = dataclasses.replace(kernel, free_space=False)
+    return kernel, maps, params
+
+
+def make_batch_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability",
+                       grid: Any = None):
     """:func:`track_batch` on ``field`` with ``cfg``: ``track(init_poses, points, valid,
     odom, override=None, hold=None, wide=None, active=None, offer=None, offered=None)``.
-    Every tracker of one kernel and map size shares one compiled program."""
-    kernel, params = split_config(cfg, mode)
-    maps = prepare_maps(field, cfg, mode)
-    return partial(track_batch, kernel, maps, params)
+    ``grid``: the occupancy grid in the field's frame, for the free-space check
+    (``GBLConfig.free_space``; without it the check is off).  Every tracker of one kernel
+    and map size shares one compiled program."""
+    return partial(track_batch, *_kernel_and_maps(field, cfg, mode, grid))
 
 
-def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability"):
-    """:func:`track_online` on ``field`` with ``cfg``: ``track(init_pose (3,), points (T, P,
-    2), valid (T, P), odom (T, 3)) -> (poses (T, 3), TrackInfo)``."""
-    kernel, params = split_config(cfg, mode)
-    maps = prepare_maps(field, cfg, mode)
-    return partial(track_online, kernel, maps, params)
+def make_tracker(field: Field, cfg: GBLConfig = GBLConfig(), mode: str = "probability",
+                 grid: Any = None):
+    """:func:`track_online` on ``field`` with ``cfg`` (``grid`` as in
+    :func:`make_batch_tracker`): ``track(init_pose (3,), points (T, P, 2), valid (T, P), odom
+    (T, 3)) -> (poses (T, 3), TrackInfo)``."""
+    return partial(track_online, *_kernel_and_maps(field, cfg, mode, grid))
 
 
 __all__ = ["BatchInfo", "Candidate", "Carry", "GBLConfig", "GBLKernel", "GBLMaps", "GBLParams",

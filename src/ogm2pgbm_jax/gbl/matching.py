@@ -81,6 +81,11 @@ def prepare_maps(field: Field, cfg: GBLConfig, mode: str = "probability",
                    jnp.asarray(half), occupancy)
 
 
+def evenly(b: int, n: int) -> np.ndarray:
+    """Indices of ``min(n, b)`` evenly spaced items of ``b`` (the points a search scores)."""
+    return np.unique(np.linspace(0, b - 1, min(n, b)).round().astype(int))
+
+
 class Matching(NamedTuple):
     """Closures over one map: ``score(field, pose, pts, valid)`` (mean probability of the
     points), ``local_score`` (the better of the map and a local map per point),
@@ -153,7 +158,7 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
         b = pts.shape[0]
         if n <= 0 or n >= b:
             return pts, valid
-        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, n).round().astype(int)))
+        sub = jnp.asarray(evenly(b, n))
         return pts[sub], valid[sub]
 
     def correlative(pred, pts, valid, local=None):
@@ -171,9 +176,8 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
 
     def wide_correlative(pred, pts, valid):
         # A start's uncertainty: many candidates, so a subset of the points.
-        b = pts.shape[0]
-        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(k.reloc_points, b)).round().astype(int)))
-        return _search(wide, pred, pts[sub], valid[sub])
+        ps, vs = _subset(pts, valid, k.reloc_points)
+        return _search(wide, pred, ps, vs)
 
     # Global search: poses on a grid over the free space x yaws (``maps.global_poses``),
     # scored coarsely on a strongly max-filtered field with a subset of the points; the best
@@ -184,9 +188,7 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
     def global_candidates(pts, valid):
         """(reloc_top, 3) poses: the best grid poses over the whole map for one scan (coarse,
         a subset of the points), each refined by the correlative matcher."""
-        b = pts.shape[0]
-        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(k.reloc_points, b)).round().astype(int)))
-        ps, vs = pts[sub], valid[sub]
+        ps, vs = _subset(pts, valid, k.reloc_points)
         coarse = jax.vmap(lambda q: score(coarse_field, q, ps, vs))(global_cands)
         coarse = jnp.where(maps.global_ok, coarse, -jnp.inf)
         _, best = jax.lax.top_k(coarse, top)
@@ -205,17 +207,19 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
 
     M = k.reloc_window
 
+    def window_poses(pose, wo):
+        # The newest ``reloc_window`` nodes where the odometry puts them, the newest at pose.
+        rel = se2.between(wo[-1][None], wo[-M:])                                # (M, 3)
+        return se2.compose(jnp.broadcast_to(pose, rel.shape), rel)
+
     def window_score(pose, wpts, wv, wo, free_space=False):
         """Mean score of the newest ``reloc_window`` node scans of the ring (``wpts`` (K, P,
         2), ``wv`` (K, P), ``wo`` (K, 3) odometry) when the newest node is at ``pose`` and
         the others where the odometry puts them relative to it; with ``free_space`` (and the
         check on) times their free-space factor."""
-        rel = se2.between(wo[-1][None], wo[-M:])                                # (M, 3)
-        poses = se2.compose(jnp.broadcast_to(pose, rel.shape), rel)
-        v = sample(field, _move(poses, wpts[-M:]))                              # (M, P)
-        sv = v if mode == "probability" else jnp.exp(-0.5 * (v / p.sigma_d) ** 2)
+        poses = window_poses(pose, wo)
         use = wv[-M:]
-        mean = jnp.sum(jnp.where(use, sv, 0.0)) / jnp.maximum(jnp.sum(use), 1)
+        mean = score(field, poses, wpts[-M:], use)
         if free and free_space:
             return mean * free_space_factor(poses, wpts[-M:], use)
         return mean
@@ -238,18 +242,10 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
         odometry) with ``drift_points`` points each on the max-filtered map; the best and
         the tracked pose are then compared with every point on the map itself
         (:func:`window_score`)."""
-        rel = se2.between(wo[-1][None], wo[-M:])                                # (M, 3)
-        b = wpts.shape[1]
-        sub = jnp.asarray(np.unique(np.linspace(0, b - 1, min(D, b)).round().astype(int)))
+        sub = jnp.asarray(evenly(wpts.shape[1], D))
         ps, vs = wpts[-M:][:, sub], wv[-M:][:, sub]
         cands = se2.compose(pose[None], p.drift_offsets)                       # (C, 3)
-
-        def coarse(q):
-            poses = se2.compose(jnp.broadcast_to(q, rel.shape), rel)
-            v = sample(csm_field, _move(poses, ps))
-            sv = v if mode == "probability" else jnp.exp(-0.5 * (v / p.sigma_d) ** 2)
-            return jnp.sum(jnp.where(vs, sv, 0.0)) / jnp.maximum(jnp.sum(vs), 1)
-
+        coarse = lambda q: score(csm_field, window_poses(q, wo), ps, vs)
         off = jnp.asarray(p.drift_offsets)
         penalty = 1e-3 * jnp.hypot(off[:, 0], off[:, 1]) + 1e-3 * jnp.abs(off[:, 2])
         coarse_scores = jax.vmap(coarse)(cands) - penalty

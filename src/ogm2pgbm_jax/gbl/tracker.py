@@ -246,6 +246,12 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         return jax.tree_util.tree_map(
             lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), old, new)
 
+    def apart(a, b, xy, yaw):
+        # Pose(s) ``b`` are another place than ``a``: farther than ``xy`` or turned by more
+        # than ``yaw``.
+        d = se2.between(a, b)
+        return (jnp.hypot(d[..., 0], d[..., 1]) > xy) | (jnp.abs(d[..., 2]) > yaw)
+
     def begin(hyp, take, track, need, length, is_reloc, is_offer, is_drift=False):
         # ``hyp`` with the candidate ``track`` begun where ``take``: verified over ``length``
         # nodes, winning at ``need`` times the tracked pose's mean score.
@@ -356,9 +362,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         if offer is not None and k.offers:
             # A pose offered from outside (GMCL after the hand-off) at another place starts a
             # candidate where none is under way (see ``GBLConfig.offer_check``).
-            d = se2.between(est, offer)
-            other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
-            take = offered & ~on & other
+            take = offered & ~on & apart(est, offer, same_xy, same_yaw)
             osc = jax.vmap(lambda q: parts.score(field, q, pts, valid))(offer)
             new_c = Track(jax.vmap(lambda q: jnp.tile(q, (K, 1)))(offer),
                           jnp.zeros_like(cand.slot_ok).at[:, -1].set(True), offer,
@@ -381,8 +385,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 # clearly better than the tracked pose, and is another place: a drop of the
                 # score by people or clutter in view is no reason to look elsewhere (the
                 # tracked pose then stays, and the failure count starts over).
-                d = se2.between(est, jnp.broadcast_to(pose, est.shape))
-                other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
+                other = apart(est, jnp.broadcast_to(pose, est.shape), same_xy, same_yaw)
                 accept = lost & other & (sg > p.reloc_check * st_)
                 new_st = Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
                                prior_sigma, pose, sc2, jnp.int32(0))
@@ -406,9 +409,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
             # beside the tracked one.
             def drift(hyp):
                 best, ratio = jax.vmap(lambda q: parts.drift_search(q, *ring))(est)
-                d = se2.between(est, best)
-                other = (jnp.hypot(d[:, 0], d[:, 1]) > p.drift_same_xy) | \
-                    (jnp.abs(d[:, 2]) > p.drift_same_yaw)
+                other = apart(est, best, p.drift_same_xy, p.drift_same_yaw)
                 # Not while the tracked pose fails: that is the global search's case (a
                 # kidnapping), and a candidate under way would hold it off.
                 take = ~hyp.on & (states.bad == 0) & other & (ratio > p.drift_check)
@@ -430,8 +431,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
             def global_check(hyp):
                 pose, sg = parts.window_search(*ring)
                 st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
-                d = se2.between(est, jnp.broadcast_to(pose, est.shape))
-                other = (jnp.hypot(d[:, 0], d[:, 1]) > same_xy) | (jnp.abs(d[:, 2]) > same_yaw)
+                other = apart(est, jnp.broadcast_to(pose, est.shape), same_xy, same_yaw)
                 take = ~hyp.on & other & (sg > p.global_check * st_)
                 new = Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
                             prior_sigma, pose, parts.score(field, pose, pts, valid), jnp.int32(0))
@@ -460,9 +460,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
             if k.verify:
                 # The wide search's pose competes with the given start (``init_check``): one
                 # scan in clutter can favour a place beside the truth.
-                d = se2.between(init_poses, searched)
-                on = (jnp.hypot(d[:, 0], d[:, 1]) > p.init_same_xy) | \
-                    (jnp.abs(d[:, 2]) > p.init_same_yaw)
+                on = apart(init_poses, searched, p.init_same_xy, p.init_same_yaw)
                 cand = start(searched)
             else:
                 init_poses = searched

@@ -12,8 +12,10 @@ then one 10-node window problem solved by the JAX LM (after JIT) and by
 
 Then the batched tracker (:func:`~ogm2pgbm_jax.gbl.make_batch_tracker`, what ``run_gbl``
 runs, local map and correlative refinement included) on the same drive: ms per node for one
-start and for ``--starts`` starts; one correlative search against a plain numpy version of it
-(same candidates, same bilinear sampling), with the ratio; and a 120 s simulated sequence of
+start and for ``--starts`` starts, without and with the free-space check (the map's grid
+given); one correlative search against a plain numpy version of it (same candidates, same
+bilinear sampling), with the ratio; the free-space check's factor on one window against a
+numpy version (each beam marched in quarter-cell steps); and a 120 s simulated sequence of
 the paper's office (``--sequence`` or simulated when ../shared/data is there) tracked by
 ``run_gbl`` from one start, wall time with compilation.
 """
@@ -21,6 +23,7 @@ the paper's office (``--sequence`` or simulated when ../shared/data is there) tr
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -123,14 +126,63 @@ def main() -> None:
           f"cost {cost(x0):.1f} -> jax {cost(xj):.1f}, scipy {cost(ref.x):.1f}")
 
     batched(args, field, truth, pts, valid, odom, cfg)
+    batched(args, field, truth, pts, valid, odom, cfg, grid)
+    free_space(grid, field, truth, pts, valid, cfg)
 
 
-def batched(args, field, truth, pts, valid, odom, cfg) -> None:
+def free_space(grid, field, truth, pts, valid, cfg) -> None:
+    """The free-space check's factor of one window (6 nodes x 360 beams) in JAX, and in
+    numpy (each beam marched in quarter-cell steps over the occupied cells)."""
+    from ogm2pgbm_jax.gbl.config import split_config
+    from ogm2pgbm_jax.gbl.matching import build_matching, prepare_maps
+
+    kernel, params = split_config(cfg)
+    factor = build_matching(prepare_maps(field, cfg, grid=grid), kernel, params).free_space_factor
+    idx = np.arange(100, 106)
+    poses = np.asarray(truth[idx], np.float32) + np.float32([0.3, -0.2, 0.05])
+    p_, v_ = np.asarray(pts[idx]), np.asarray(valid[idx])
+    f = jax.jit(factor)
+    args = (jnp.asarray(poses), jnp.asarray(p_), jnp.asarray(v_))
+    got = float(jax.block_until_ready(f(*args)))
+    tj = min(timeit(lambda: jax.block_until_ready(f(*args))) for _ in range(3))
+
+    def numpy_factor():
+        occ, res = grid.occupied, grid.resolution
+        ox, oy = grid.origin[0], grid.origin[1]
+        through = 0
+        for q, pp, vv in zip(poses.astype(np.float64), p_, v_):
+            for (x, y), ok in zip(pp, vv):
+                if not ok:
+                    continue
+                r = math.hypot(x, y)
+                a = q[2] + math.atan2(y, x)
+                s = np.arange(0.0, max(r - cfg.free_space_tol, 0.0), res / 4)
+                c = ((q[0] + s * math.cos(a) - ox) / res).astype(int)
+                w = ((q[1] + s * math.sin(a) - oy) / res).astype(int)
+                inside = (c >= 0) & (w >= 0) & (c < occ.shape[1]) & (w < occ.shape[0])
+                through += bool(occ[w[inside], c[inside]].any())
+        return max(1.0 - cfg.free_space * through / v_.sum(), 0.0)
+
+    t0 = time.perf_counter()
+    ref = numpy_factor()
+    tn = time.perf_counter() - t0
+    print(f"free space {len(idx)} nodes x {p_.shape[1]} beams: jax {tj * 1e3:.3f} ms | numpy "
+          f"{tn * 1e3:.1f} ms | ratio {tn / tj:.0f}x | factor jax {got:.3f}, numpy {ref:.3f}")
+
+
+def timeit(fn, n: int = 20) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n
+
+
+def batched(args, field, truth, pts, valid, odom, cfg, grid=None) -> None:
     from ogm2pgbm_jax.gbl import make_batch_tracker, node_schedule
 
     sched = node_schedule(np.asarray(odom), cfg)
     P, V, O = jnp.asarray(pts[sched]), jnp.asarray(valid[sched]), jnp.asarray(np.asarray(odom)[sched])
-    track = make_batch_tracker(field, cfg)
+    track = make_batch_tracker(field, cfg, grid=grid)
     for s in (1, args.starts):
         init = jnp.asarray(np.tile(truth[0] + [0.2, -0.2, 0.1], (s, 1)), jnp.float32)
         t0 = time.perf_counter()
@@ -144,10 +196,13 @@ def batched(args, field, truth, pts, valid, odom, cfg) -> None:
         best = min(times)
         err = np.hypot(*(np.asarray(est)[0, 10:, :2] - truth[sched][10:, :2]).T)
         print(f"batched   {s} start(s), {len(sched)} nodes, window {cfg.window}, {cfg.points} points, "
-              f"local map {cfg.local_map}: {best / len(sched) / s * 1e3:.2f} ms/node/start "
+              f"local map {cfg.local_map}, free-space check {grid is not None}: "
+              f"{best / len(sched) / s * 1e3:.2f} ms/node/start "
               f"({best / len(sched) * 1e3:.2f} ms/node for all) (JIT {first - best:.1f} s) | "
               f"RMSE {np.sqrt(np.mean(err ** 2)) * 100:.2f} cm")
 
+    if grid is not None:
+        return
     # One correlative search (the real-time matcher's coarse level: every candidate, all
     # points, max-filtered map) in JAX and in numpy.
     from ogm2pgbm_jax.gbl.config import split_config
@@ -223,7 +278,7 @@ def batched(args, field, truth, pts, valid, odom, cfg) -> None:
     office_map = Path(__file__).resolve().parents[2] / "shared" / "data" / "maps" / "ogm2pgbm_office" / "OGM_empty.yaml"
     grid = og.load_map(office_map if office_map.exists() else meta)
     pgbm = og.ogm_to_pgbm(grid)
-    res = run_gbl(jax.random.key(0), pgbm, seq, num_starts=1)
+    res = run_gbl(jax.random.key(0), pgbm, seq, num_starts=1, grid=grid)
     s = res.metrics()["summary"]
     print(f"run_gbl   {seq.name}: {seq.duration:.0f} s, {len(res.stamps)} scans, "
           f"{int(res.info.node.sum())} nodes, 1 start: {res.wall_s:.1f} s wall (compilation "

@@ -172,9 +172,9 @@ def test_drift_search_finds_the_pose_the_window_was_seen_from(drive, free_space)
     from ogm2pgbm_jax.gbl.matching import build_matching, prepare_maps
 
     grid, pgbm, truth, _, pts, valid = drive
-    cfg = GBLConfig()
+    cfg = GBLConfig(free_space=2.0 if free_space else 0.0)
     kernel, params = split_config(cfg)
-    maps = prepare_maps(probability_field(pgbm), cfg, grid=grid if free_space else None)
+    maps = prepare_maps(probability_field(pgbm), cfg, grid=grid)
     m = build_matching(maps, kernel, params)
     assert (m.free_space_factor is not None) == free_space
     idx = np.arange(0, 20 * cfg.window, 20)                 # 2 m between nodes, 10 nodes
@@ -205,8 +205,10 @@ def test_the_drift_check_brings_a_window_stuck_off_the_truth_back(drive, free_sp
     args = (jnp.asarray(pts), jnp.asarray(valid), jnp.asarray(odom, jnp.float32))
     errs = {}
     for check in (0.0, 1.25):
-        track = make_tracker(field, GBLConfig(csm=False, init_search_xy=0.0, drift_check=check),
-                             grid=grid if free_space else None)
+        cfg = GBLConfig(csm=False, init_search_xy=0.0, drift_check=check,
+                        free_space=2.0 if free_space else 0.0,
+                        drift_early=1.5 if free_space else 0.0)
+        track = make_tracker(field, cfg, grid=grid)
         est, _ = track(init, *args)
         errs[check] = np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T)
     assert errs[0.0][50:100].max() > 0.2                    # stuck without the check

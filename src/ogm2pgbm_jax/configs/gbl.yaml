@@ -65,18 +65,20 @@ drift_yaw_step_deg: 2.0
 drift_points: 60        # points per node scoring the grid (max-filtered map)
 drift_verify: 1.2       # the moved window wins with a mean score 1.2x higher
 drift_verify_nodes: 15  # ... over this many nodes
-drift_early: 1.5        # ... or already after drift_early_nodes nodes with a mean score 1.5x
-drift_early_nodes: 5    # higher; one no better by then is dropped; 0: neither
+drift_early: 0.0        # > 0: ... or already after drift_early_nodes nodes with a mean score
+drift_early_nodes: 5    # drift_early x higher; one no better by then is dropped; 0: neither
 global_check: 1.5       # every global_every nodes the global search runs without an alarm;
 global_every: 25        # its pose, another place that explains the newest reloc_window
                         # nodes 1.5x better than the tracked pose, is a candidate verified
                         # like a relocalization (verify_check) but without the failure
                         # requirement: a wrong hand-off, a kidnapping the score memory got
                         # used to; 0: no global check
-free_space: 2.0         # free-space check: a beam cannot pass through a wall, so where two
-free_space_tol: 0.3     # poses compete a score is multiplied by 1 - 2 x the share of beams
+free_space: 0.0         # > 0: free-space check: a beam cannot pass through a wall, so where
+free_space_tol: 0.3     # two poses compete a score is multiplied by 1 - free_space x the share of beams
                         # that cross an occupancy-grid obstacle more than 0.3 m before their
                         # ends: both scores when the poses are near (drift check, start), the
                         # far candidate's only otherwise (relocalization, global and hand-off
-                        # checks; collapsed walls); needs the grid (run_gbl(..., grid=)); 0: off
+                        # checks; collapsed walls); needs the grid (run_gbl(..., grid=)); 0:
+                        # off (2.0 with drift_early 1.5: disaster 91.7 -> 95 %, reality 100 ->
+                        # 95 % on held-out world seeds 4000-4019; README)
 drift_peaks: 8          # the drift check ranks its grid's 8 best separate peaks this way

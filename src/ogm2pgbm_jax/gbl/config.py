@@ -130,7 +130,7 @@ class GBLConfig:
     drift_verify_nodes: int = 15      # ... over this many nodes
     # ... or already after ``drift_early_nodes`` nodes with a mean score ``drift_early``
     # times higher; one that is no better by then is dropped (0: neither).
-    drift_early: float = 1.5
+    drift_early: float = 0.0
     drift_early_nodes: int = 5
     # Global check: every ``global_every`` nodes the global search runs even without an
     # alarm (once for all starts); its pose, when it is another place (``reloc_same_*``) and
@@ -150,8 +150,12 @@ class GBLConfig:
     # where it comes from elsewhere (relocalization, the global and hand-off checks, their
     # verification): where walls have collapsed the truth's beams cross the map's walls
     # too, so the factor may hold a far candidate back but never push one forward.  Needs
-    # the occupancy grid (``run_gbl(..., grid=)``); 0 or no grid: off.
-    free_space: float = 2.0
+    # the occupancy grid (``run_gbl(..., grid=)``); 0 or no grid: off.  Off by default: with
+    # ``free_space: 2`` and ``drift_early: 1.5`` disaster tracking went 90 -> 96.7 % on the
+    # development world seeds 2000-2019, but on the held-out 4000-4019 disaster 91.7 -> 95 %
+    # and reality 100 -> 95 % (one world where glass and removed partitions let the truth's
+    # beams cross the map's walls, README "Robustness over world seeds").
+    free_space: float = 0.0
     free_space_tol: float = 0.3
     drift_peaks: int = 8
 

@@ -77,7 +77,7 @@ def test_bad_window_is_an_error():
         GBLConfig(window=0)
 
 
-def test_kidnapped_robot_is_detected_and_relocalized():
+def _kidnapped():
     grid = og.builtin_map()
     pgbm = og.ogm_to_pgbm(grid)
     lidar = og.LidarSpec()
@@ -94,6 +94,17 @@ def test_kidnapped_robot_is_detected_and_relocalized():
     for d in inc * (1 + rng.normal(0, 0.03, inc.shape)):
         odom.append(se2.compose(odom[-1], d))
     pts, valid = scan_points(ranges, lidar.angles, lidar.range_min, lidar.range_max, 360)
+    return grid, pgbm, truth, len(a), pts, valid, np.asarray(odom)
+
+
+@pytest.fixture(scope="module")
+def kidnapped():
+    return _kidnapped()
+
+
+def test_kidnapped_robot_is_detected_and_relocalized(kidnapped):
+    grid, pgbm, truth, n_a, pts, valid, odom = kidnapped
+    a = truth[:n_a]
     cfg = GBLConfig()
     track = make_tracker(probability_field(pgbm), cfg)
     est, info = track(jnp.asarray(truth[0], jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
@@ -107,6 +118,30 @@ def test_kidnapped_robot_is_detected_and_relocalized():
     nodes = cfg.fail_nodes + cfg.verify_nodes + 3
     assert len(reloc) >= 1 and reloc[0] - len(a) <= 2 * nodes
     assert err[reloc[0] + 5:].max() < 0.3                              # and tracked after
+
+
+@pytest.mark.parametrize("lost,early", [(0.0, 0.0), (1.3, 0.0), (0.0, 1.5)])
+def test_a_tracked_pose_failing_at_every_node_loses_at_verify_lost(kidnapped, lost, early):
+    # With a verification ratio no candidate reaches (verify_check 100) the kidnapped robot
+    # is never relocalized -- unless verify_lost is set: the tracked pose then fails at every
+    # verification node, and the candidate wins at that lower ratio; or verify_early: it
+    # wins after verify_early_nodes nodes already.  The free-space check on the far
+    # candidate only (free_space_near off) does not hold the truth back here.
+    grid, pgbm, truth, n_a, pts, valid, odom = kidnapped
+    cfg = GBLConfig(verify_check=100.0, verify_lost=lost, verify_early=early, free_space=2.0,
+                    free_space_near=False, global_check=0.0)
+    track = make_tracker(probability_field(pgbm), cfg, grid=grid)
+    est, info = track(jnp.asarray(truth[0], jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
+                      jnp.asarray(odom, jnp.float32))
+    err = np.hypot(*(np.asarray(est)[:, :2] - truth[:, :2]).T)
+    reloc = np.flatnonzero(np.asarray(info.relocalized))
+    assert err[:n_a].max() < 0.3 and not (reloc < n_a).any()
+    if lost == early == 0.0:
+        assert len(reloc) == 0 and err[-50:].min() > 1.0
+    else:
+        nodes = cfg.fail_nodes + (cfg.verify_early_nodes if early else cfg.verify_nodes) + 3
+        assert len(reloc) >= 1 and reloc[0] - n_a <= 2 * nodes
+        assert err[reloc[0] + 5:].max() < 0.3
 
 
 def test_odometry_factor_yaw_sigma_grows_with_distance():
@@ -161,22 +196,29 @@ def test_the_step_form_is_the_batched_tracker_on_one_start(drive):
     np.testing.assert_allclose(est[off, :2], moved[off, :2], atol=1e-4)
 
 
-@pytest.mark.parametrize("free_space", [False, True])
+@pytest.mark.parametrize("free_space", [False, True, "far"])
 def test_drift_search_finds_the_pose_the_window_was_seen_from(drive, free_space):
     # The drift check scores the newest nodes (placed by the odometry) at poses on a grid
     # around the tracked one: from a pose that is a grid offset away from the truth it finds
     # the truth (within a grid step) and reports it explains the window clearly better; at
     # the truth it finds nothing better.  With the free-space check it ranks the grid's
-    # separate peaks by the score times the free-space factor: the same holds.
+    # separate peaks by the score times the free-space factor: the same holds.  With the
+    # check on far candidates only (free_space_near off) the drift check is the one without
+    # the check, to the bit.
     from ogm2pgbm_jax.gbl.config import split_config
     from ogm2pgbm_jax.gbl.matching import build_matching, prepare_maps
 
     grid, pgbm, truth, _, pts, valid = drive
-    cfg = GBLConfig(free_space=2.0 if free_space else 0.0)
-    kernel, params = split_config(cfg)
-    maps = prepare_maps(probability_field(pgbm), cfg, grid=grid)
-    m = build_matching(maps, kernel, params)
-    assert (m.free_space_factor is not None) == free_space
+
+    def matching(free_space):
+        cfg = GBLConfig(free_space=2.0 if free_space else 0.0,
+                        free_space_near=free_space != "far")
+        kernel, params = split_config(cfg)
+        maps = prepare_maps(probability_field(pgbm), cfg, grid=grid)
+        return cfg, build_matching(maps, kernel, params)
+
+    cfg, m = matching(free_space)
+    assert (m.free_space_factor is not None) == bool(free_space)
     idx = np.arange(0, 20 * cfg.window, 20)                 # 2 m between nodes, 10 nodes
     wpts, wv = jnp.asarray(pts[idx]), jnp.asarray(valid[idx])
     wo = jnp.asarray(truth[idx], jnp.float32)                # perfect odometry
@@ -191,6 +233,13 @@ def test_drift_search_finds_the_pose_the_window_was_seen_from(drive, free_space)
     best, ratio = jax.jit(m.drift_search)(jnp.asarray(true, jnp.float32), wpts, wv, wo)
     d = se2.between(true, np.asarray(best, np.float64))
     assert np.hypot(d[0], d[1]) <= cfg.drift_xy_step + 1e-6 and float(ratio) < 1.1
+    if free_space == "far":
+        plain = matching(False)[1]
+        for q in (start, true):
+            q = jnp.asarray(q, jnp.float32)
+            for a, b in zip(jax.jit(m.drift_search)(q, wpts, wv, wo),
+                            jax.jit(plain.drift_search)(q, wpts, wv, wo)):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 @pytest.mark.parametrize("free_space", [False, True])
@@ -288,6 +337,11 @@ def test_the_global_check_finds_a_start_at_the_wrong_place(drive, offset):
     ("drift_peaks", 0, "drift_peaks must be an integer >= 1"),
     ("drift_early", "1.5", "drift_early must be a number >= 0"),
     ("drift_early_nodes", 0, "drift_early_nodes must be an integer >= 1"),
+    ("verify_lost", -1.3, "verify_lost must be a number >= 0"),
+    ("verify_early", float("nan"), "verify_early must be a number >= 0"),
+    ("verify_early_nodes", 0, "verify_early_nodes must be an integer >= 1"),
+    ("relocalize", 1, "relocalize must be true or false"),
+    ("free_space_near", "no", "free_space_near"),
 ])
 def test_bad_drift_and_global_check_parameters_are_one_line_errors(field, value, match):
     with pytest.raises(ParameterError, match=match):

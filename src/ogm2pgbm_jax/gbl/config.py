@@ -99,6 +99,18 @@ class GBLConfig:
     # A relocalization candidate also needs the tracked pose to fail (score below
     # ``fail_ratio`` x typical) at this share of the verification nodes.
     verify_fail: float = 0.5
+    # ... or, when the tracked pose failed at every verification node (a kidnapping: it
+    # never recovers), a mean score only this many times the tracked pose's (0: no such
+    # rule).  After a jump in debris the truth's own score is low, and a right candidate
+    # found a second after the jump can stay below ``verify_check``.
+    verify_lost: float = 0.0
+    # ... or already after ``verify_early_nodes`` nodes with a mean score ``verify_early``
+    # times higher, the tracked pose failing at every one of them (a global check's or an
+    # offered candidate: whether or not it fails); a candidate from elsewhere no better than
+    # ``verify_lost`` (1 when that is 0) by then is dropped, so that the next alarm can try
+    # another place.  0: neither.
+    verify_early: float = 0.0
+    verify_early_nodes: int = 5
     # gmcl+gbl: after the hand-off, a node where GMCL (still running) is confident at another
     # place (``reloc_same_*``) offers its pose as a candidate, verified like a relocalization
     # but without the failure requirement: it replaces the tracked pose when its mean score
@@ -158,6 +170,9 @@ class GBLConfig:
     free_space: float = 0.0
     free_space_tol: float = 0.3
     drift_peaks: int = 8
+    # False: the near poses (the drift check, the start's candidate) are compared without
+    # the factor, so only a candidate from elsewhere is held back by it.
+    free_space_near: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -169,10 +184,15 @@ class GBLConfig:
             raise ParameterError(f"reloc_window must be an integer >= 1 node (at most the "
                                  f"window is used), got {self.reloc_window!r}")
         for name in ("drift_every", "drift_points", "drift_verify_nodes", "global_every",
-                     "drift_peaks", "drift_early_nodes"):
+                     "drift_peaks", "drift_early_nodes", "verify_early_nodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {v!r}")
+        for name in ("robust_odometry", "covariance", "local_map", "csm", "csm_refine",
+                     "relocalize", "free_space_near"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParameterError(f"{name} must be true or false, got "
+                                     f"{getattr(self, name)!r}")
         if not isinstance(self.points, int) or self.points < 1:
             raise ParameterError(f"points must be an integer >= 1, got {self.points!r}")
         for name in ("node_distance", "node_angle_deg", "sigma_p", "sigma_d", "loss_scale",
@@ -182,7 +202,7 @@ class GBLConfig:
         for name in ("verify_check", "init_check", "verify_fail", "offer_check",
                      "handoff_check", "reloc_check", "drift_check", "drift_verify", "drift_xy",
                      "drift_yaw_deg", "global_check", "free_space", "free_space_tol",
-                     "drift_early"):
+                     "drift_early", "verify_lost", "verify_early"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0:
@@ -221,6 +241,7 @@ class GBLKernel:
     global_every: int = 25
     free_space: bool = True           # free_space > 0 (and an occupancy grid, prepare_maps)
     drift_peaks: int = 8
+    free_space_near: bool = True      # ... also on the near poses (drift check, start)
 
 
 class GBLParams(NamedTuple):
@@ -250,6 +271,10 @@ class GBLParams(NamedTuple):
     verify_nodes: Any                 # int32
     verify_check: Any
     verify_fail_nodes: Any            # verify_fail * verify_nodes
+    verify_lost: Any                  # inf when 0 (never)
+    verify_early: Any
+    verify_early_nodes: Any           # int32; never (2**30) when verify_early is 0
+    verify_drop: Any                  # verify_lost (or 1); -1 (never) when verify_early is 0
     init_check: Any
     init_same_xy: Any                 # half a correlative step: the wide search moved
     init_same_yaw: Any
@@ -307,7 +332,7 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         drift_points=int(cfg.drift_points),
         global_check=cfg.global_check > 0 and cfg.verify_nodes > 0 and bool(cfg.relocalize),
         global_every=int(cfg.global_every), free_space=cfg.free_space > 0,
-        drift_peaks=int(cfg.drift_peaks))
+        drift_peaks=int(cfg.drift_peaks), free_space_near=bool(cfg.free_space_near))
     f = np.float32
     taps = np.exp(-0.5 * (np.arange(-2, 3) / max(cfg.local_map_blur, 1e-3)) ** 2)
     n_ref = int(round(cfg.reloc_xy / cfg.csm_xy_step / 2))
@@ -328,7 +353,12 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         reloc_check=f(cfg.reloc_check), same_xy=f(cfg.reloc_same_xy),
         same_yaw=f(math.radians(cfg.reloc_same_yaw_deg)),
         verify_nodes=np.int32(cfg.verify_nodes), verify_check=f(cfg.verify_check),
-        verify_fail_nodes=f(cfg.verify_fail * cfg.verify_nodes), init_check=f(cfg.init_check),
+        verify_fail_nodes=f(cfg.verify_fail * cfg.verify_nodes),
+        verify_lost=f(cfg.verify_lost if cfg.verify_lost > 0 else np.inf),
+        verify_early=f(cfg.verify_early),
+        verify_early_nodes=np.int32(cfg.verify_early_nodes if cfg.verify_early > 0 else 1 << 30),
+        verify_drop=f((cfg.verify_lost or 1.0) if cfg.verify_early > 0 else -1.0),
+        init_check=f(cfg.init_check),
         init_same_xy=f(0.5 * cfg.csm_xy_step),
         init_same_yaw=f(0.5 * math.radians(cfg.csm_yaw_step_deg)),
         offer_check=f(cfg.offer_check), local_map_p=f(cfg.local_map_p),

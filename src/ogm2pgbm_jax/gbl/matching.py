@@ -250,9 +250,10 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
         penalty = 1e-3 * jnp.hypot(off[:, 0], off[:, 1]) + 1e-3 * jnp.abs(off[:, 2])
         coarse_scores = jax.vmap(coarse)(cands) - penalty
         # Both near the tracked pose, seeing much the same missing walls: both with the
-        # free-space factor.
-        mine = window_score(pose, wpts, wv, wo, True)
-        if not free:
+        # free-space factor (unless ``free_space_near`` is off).
+        near = free and k.free_space_near
+        mine = window_score(pose, wpts, wv, wo, near)
+        if not near:
             best = cands[jnp.argmax(coarse_scores)]
             return best, window_score(best, wpts, wv, wo) / jnp.maximum(mine, 1e-6)
 

@@ -35,6 +35,17 @@ before it acts on it:
   them is ``verify_check`` times higher -- a look-alike place that explains a cluttered
   stretch better loses once the robot has left it, while after a real kidnapping the tracked
   pose keeps failing and the candidate wins.  The output stays the tracked pose meanwhile.
+  A tracked pose that failed at every one of those nodes is lost, and the candidate then
+  needs only ``verify_lost`` times its score (``verify_early``: after a few nodes already).
+
+Two more checks run without an alarm: every ``drift_every`` nodes the **drift check** scores
+the window at poses around the tracked one (a slow slide in debris never trips the failure
+test), and every ``global_every`` nodes the **global check** runs the global search; both
+verify their candidates the same way.  The **free-space check** (``free_space``, needs the
+occupancy grid) multiplies a competing pose's score by one minus a multiple of the share of
+its beams that would cross a wall of the grid: on both poses when they lie near each other
+(``free_space_near``), on the far candidate only otherwise, so a look-alike place whose beams
+pass through walls loses to the truth.
 
 **Local map** (``local_map``): the window's older scans, at their current
 estimates, are rolled along as a small probability grid around the newest node (a Gaussian
@@ -326,7 +337,10 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                     # collapsed the truth's beams cross the map's walls as well.
                     fs = jax.vmap(lambda q: parts.free_space_factor(q, pts, valid))
                     near = ~(is_reloc | is_offer)
-                    c_v, m_v = c_sc * fs(c_est), sc * jnp.where(near, fs(est), 1.0)
+                    if k.free_space_near:
+                        c_v, m_v = c_sc * fs(c_est), sc * jnp.where(near, fs(est), 1.0)
+                    else:
+                        c_v = c_sc * jnp.where(near, 1.0, fs(c_est))
                 csum = jnp.where(on, csum + c_v, csum)
                 msum = jnp.where(on, msum + m_v, msum)
                 # The tracked pose's own failures meanwhile: after a kidnapping it keeps
@@ -335,6 +349,16 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 done = on & (age >= length)
                 still = ~is_reloc | (mfail >= p.verify_fail_nodes)
                 win = done & (csum > need * msum) & still
+                # A tracked pose that failed at every node is lost (``verify_lost``).  A
+                # candidate from elsewhere clearly better than a lost tracked pose (or than
+                # any, for the global check's) wins early, one no better than that is
+                # dropped (``verify_early``).
+                lost = is_reloc & (mfail >= age)
+                win = win | (done & lost & (csum > p.verify_lost * msum))
+                ready = on & (is_reloc | is_offer) & (age >= p.verify_early_nodes)
+                fast = ready & (lost | is_offer) & (csum > p.verify_early * msum)
+                win = win | fast
+                done = done | fast | (ready & (csum <= p.verify_drop * msum))
                 # The drift check's candidate, when already clearly better, wins early
                 # (``drift_early``): the slide it undoes counts as lost time; one that is no
                 # better by then is dropped, so the next drift check can start another.

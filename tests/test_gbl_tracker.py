@@ -255,7 +255,7 @@ def test_the_drift_check_brings_a_window_stuck_off_the_truth_back(drive, free_sp
     errs = {}
     for check in (0.0, 1.25):
         cfg = GBLConfig(csm=False, init_search_xy=0.0, drift_check=check,
-                        free_space=2.0 if free_space else 0.0,
+                        free_space=2.0 if free_space else 0.0, free_space_near=free_space,
                         drift_early=1.5 if free_space else 0.0)
         track = make_tracker(field, cfg, grid=grid)
         est, _ = track(init, *args)

@@ -52,11 +52,11 @@ verify_check: 1.6       # only with a mean score 1.6x higher
 init_check: 1.0         # the wide start search's pose replaces the given start when it explains
                         # the first verify_nodes nodes better
 verify_fail: 0.5        # ... and the tracked pose to fail at half of the verification nodes
-verify_lost: 0.0        # > 0: ... or with a mean score only this many times higher when the
-                        # tracked pose failed at every verification node (lost: a kidnapping)
-verify_early: 0.0       # > 0: ... or already after verify_early_nodes nodes at this ratio
-verify_early_nodes: 5   # (a global check's candidate too); a candidate from elsewhere no
-                        # better than verify_lost (or 1) by then is dropped; 0: neither
+verify_lost: 1.3        # ... or with a mean score only 1.3x higher when the tracked pose
+                        # failed at every verification node (lost: a kidnapping); 0: never
+verify_early: 2.0       # ... or already after verify_early_nodes nodes at 2x (a global
+verify_early_nodes: 5   # check's candidate too); a candidate from elsewhere no better than
+                        # verify_lost (or 1) by then is dropped; 0: neither
 offer_check: 0.0        # gmcl+gbl: after the hand-off GMCL's confident pose at another place is a
                         # candidate that wins with a mean score this many times higher; 0: no
                         # offers (a confidently wrong GMCL in disaster pulls the GBL away);
@@ -78,14 +78,12 @@ global_every: 25        # its pose, another place that explains the newest reloc
                         # like a relocalization (verify_check) but without the failure
                         # requirement: a wrong hand-off, a kidnapping the score memory got
                         # used to; 0: no global check
-free_space: 0.0         # > 0: free-space check: a beam cannot pass through a wall, so where
-free_space_tol: 0.3     # two poses compete a score is multiplied by 1 - free_space x the share of beams
+free_space: 2.0         # free-space check: a beam cannot pass through a wall, so where two
+free_space_tol: 0.3     # poses compete a score is multiplied by 1 - 2 x the share of beams
                         # that cross an occupancy-grid obstacle more than 0.3 m before their
-                        # ends: both scores when the poses are near (drift check, start), the
-                        # far candidate's only otherwise (relocalization, global and hand-off
-                        # checks; collapsed walls); needs the grid (run_gbl(..., grid=)); 0:
-                        # off (2.0 with drift_early 1.5: disaster 91.7 -> 95 %, reality 100 ->
-                        # 95 % on held-out world seeds 4000-4019; README)
+                        # ends; needs the grid (run_gbl(..., grid=)); 0: off
 drift_peaks: 8          # the drift check ranks its grid's 8 best separate peaks this way
-free_space_near: true   # false: the near poses (drift check, start) compete without the
-                        # factor; only a candidate from elsewhere is held back by it
+free_space_near: false  # only a candidate from elsewhere (relocalization, global and hand-off
+                        # checks) is held back by it; true: the near poses (drift check, start)
+                        # too (with drift_early 1.5: disaster 91.7 -> 95 %, reality 100 -> 95 %
+                        # on world seeds 4000-4019; README)

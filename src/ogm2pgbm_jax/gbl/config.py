@@ -103,13 +103,13 @@ class GBLConfig:
     # never recovers), a mean score only this many times the tracked pose's (0: no such
     # rule).  After a jump in debris the truth's own score is low, and a right candidate
     # found a second after the jump can stay below ``verify_check``.
-    verify_lost: float = 0.0
+    verify_lost: float = 1.3
     # ... or already after ``verify_early_nodes`` nodes with a mean score ``verify_early``
     # times higher, the tracked pose failing at every one of them (a global check's or an
     # offered candidate: whether or not it fails); a candidate from elsewhere no better than
     # ``verify_lost`` (1 when that is 0) by then is dropped, so that the next alarm can try
     # another place.  0: neither.
-    verify_early: float = 0.0
+    verify_early: float = 2.0
     verify_early_nodes: int = 5
     # gmcl+gbl: after the hand-off, a node where GMCL (still running) is confident at another
     # place (``reloc_same_*``) offers its pose as a candidate, verified like a relocalization
@@ -162,17 +162,17 @@ class GBLConfig:
     # where it comes from elsewhere (relocalization, the global and hand-off checks, their
     # verification): where walls have collapsed the truth's beams cross the map's walls
     # too, so the factor may hold a far candidate back but never push one forward.  Needs
-    # the occupancy grid (``run_gbl(..., grid=)``); 0 or no grid: off.  Off by default: with
-    # ``free_space: 2`` and ``drift_early: 1.5`` disaster tracking went 90 -> 96.7 % on the
-    # development world seeds 2000-2019, but on the held-out 4000-4019 disaster 91.7 -> 95 %
-    # and reality 100 -> 95 % (one world where glass and removed partitions let the truth's
-    # beams cross the map's walls, README "Robustness over world seeds").
-    free_space: float = 0.0
+    # the occupancy grid (``run_gbl(..., grid=)``); 0 or no grid: off.
+    free_space: float = 2.0
     free_space_tol: float = 0.3
     drift_peaks: int = 8
-    # False: the near poses (the drift check, the start's candidate) are compared without
-    # the factor, so only a candidate from elsewhere is held back by it.
-    free_space_near: bool = True
+    # False (the default): the near poses (the drift check, the start's candidate) are
+    # compared without the factor, so only a candidate from elsewhere is held back by it.
+    # With it on as well (and ``drift_early: 1.5``) disaster tracking went 90 -> 96.7 % on
+    # the development world seeds 2000-2019, but on world seeds 4000-4019 disaster 91.7 ->
+    # 95 % and reality 100 -> 95 % (one world where glass and removed partitions let the
+    # truth's beams cross the map's walls, README "Robustness over world seeds").
+    free_space_near: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 1:
@@ -241,7 +241,7 @@ class GBLKernel:
     global_every: int = 25
     free_space: bool = True           # free_space > 0 (and an occupancy grid, prepare_maps)
     drift_peaks: int = 8
-    free_space_near: bool = True      # ... also on the near poses (drift check, start)
+    free_space_near: bool = False     # ... also on the near poses (drift check, start)
 
 
 class GBLParams(NamedTuple):

@@ -117,12 +117,44 @@ def bench_likelihood_field(grid, repeats: int) -> None:
     got = np.asarray(lf(lmap, p_dev, table, scan))
     want = numpy_ref()
     agree = np.mean(np.abs(np.exp(got) - want) <= 1e-4 * want)
-    t = interleaved({"jax": lambda: lf(lmap, p_dev, table, scan), "numpy": numpy_ref}, repeats)
+    fns = {"jax": lambda: lf(lmap, p_dev, table, scan), "numpy": numpy_ref}
+    fns.update(c_likelihood_field(lmap, table, scan, particles, got))
+    t = interleaved(fns, repeats)
     pb = n * b
     ratio = min(t["numpy"]) / min(t["jax"])
     print(f"likelihood field {n} particles x {b} beams: JAX {fmt(t['jax'], 1e9 / pb, 'ns')} per "
           f"particle x beam; numpy {fmt(t['numpy'], 1e9 / pb, 'ns')}; numpy / JAX {ratio:.1f}x; "
           f"weights agree on {100 * agree:.2f} %")
+    for name in ("C", "C openmp"):
+        if name in t:
+            print(f"  {name} kernel ({'one thread' if name == 'C' else f'{os.cpu_count()} threads'}, "
+                  f"same table, -O3 -march=native -ffast-math): {fmt(t[name], 1e9 / pb, 'ns')}; "
+                  f"JAX / {name} {min(t['jax']) / min(t[name]):.2f}x")
+
+
+def c_likelihood_field(lmap, table, scan, particles, want) -> dict:
+    """The likelihood field in plain C on the same table and beams (one thread and OpenMP),
+    checked against the JAX values; empty without a C compiler."""
+    from _ckernel import likelihood_field_kernel
+
+    assert float(lmap.origin[2]) == 0.0, "the C kernel assumes a map without yaw"
+    off = np.asarray(sensor.beam_offsets(lmap, scan), np.float32)
+    bx, by = np.ascontiguousarray(off[0]), np.ascontiguousarray(off[1])
+    use = np.ascontiguousarray(np.asarray(scan.valid & ~scan.max_range), np.uint8)
+    tab = np.ascontiguousarray(np.asarray(table, np.float32))
+    pts = np.ascontiguousarray(particles, np.float32)
+    out = {}
+    for name, omp in (("C", False), ("C openmp", True)):
+        run = likelihood_field_kernel(openmp=omp)
+        if run is None:
+            continue
+        res = np.empty(len(pts), np.float32)
+        args = (pts, bx, by, use, tab, lmap.shape, np.asarray(lmap.origin), float(lmap.resolution), res)
+        got = run(*args)
+        close = np.mean(np.abs(got - want) <= 1e-5 + 1e-4 * np.abs(want))
+        print(f"# {name} kernel agrees with JAX on {100 * close:.2f} % of the particles")
+        out[name] = lambda run=run, args=args: run(*args)
+    return out
 
 
 def bench_amcl_step(grid, repeats: int) -> None:

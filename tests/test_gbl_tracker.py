@@ -144,6 +144,49 @@ def test_a_tracked_pose_failing_at_every_node_loses_at_verify_lost(kidnapped, lo
         assert err[reloc[0] + 5:].max() < 0.3
 
 
+def test_a_candidate_no_longer_better_at_the_newest_nodes_does_not_win():
+    # The robot is carried to another place for 19 nodes, there and back along the same
+    # stretch (no net motion), then carried back to where it was; the odometry notices
+    # neither jump.  The global search finds the other place; its candidate explains those
+    # nodes far better, and then, after the robot is back, the last few nodes far worse.
+    # Its mean over the verification nodes is still above verify_check (1.2 here, with the
+    # lost and early rules off): without verify_recent it wins after the robot is back and
+    # the robot jumps to the other place; with it the candidate is dropped and the tracked
+    # pose, right again, stays.
+    grid = og.builtin_map()
+    pgbm = og.ogm_to_pgbm(grid)
+    lidar = og.LidarSpec()
+    rng = np.random.default_rng(3)
+    a = pgbm.path[0:400:2]
+    b = pgbm.path[2000:2400:2]
+    i0, n = 100, 38
+    seen = a.copy()
+    seen[i0:i0 + n] = np.concatenate([b[:n // 2], b[:n // 2][::-1]])
+    ranges = np.asarray(og.cast_rays(grid, seen, lidar.angles, lidar.range_max))
+    ranges = np.where(ranges < lidar.range_max, ranges + rng.normal(0, 0.02, ranges.shape), np.inf)
+    inc = se2.between(seen[:-1], seen[1:])
+    inc[i0 - 1] = [0.1, 0.0, 0.0]
+    inc[i0 + n - 1] = se2.between(a[i0 - 1], a[i0 + n])
+    odom = [np.zeros(3)]
+    for d in inc * (1 + rng.normal(0, 0.03, inc.shape)):
+        odom.append(se2.compose(odom[-1], d))
+    pts, valid = scan_points(ranges, lidar.angles, lidar.range_min, lidar.range_max, 360)
+    args = (jnp.asarray(a[0], jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
+            jnp.asarray(np.asarray(odom), jnp.float32))
+    after = slice(i0 + n + 40, None)
+    for recent in (0.0, 0.7):
+        cfg = GBLConfig(verify_check=1.2, verify_lost=0.0, verify_early=0.0, global_check=0.0,
+                        drift_check=0.0, verify_recent=recent)
+        est, info = make_tracker(probability_field(pgbm), cfg, grid=grid)(*args)
+        err = np.hypot(*(np.asarray(est)[:, :2] - a[:, :2]).T)
+        reloc = np.flatnonzero(np.asarray(info.relocalized))
+        assert err[:i0].max() < 0.1
+        if recent:
+            assert len(reloc) == 0 and err[after].max() < 0.1
+        else:
+            assert len(reloc) >= 1 and reloc[0] >= i0 + n and err[reloc[0]] > 1.0
+
+
 def test_odometry_factor_yaw_sigma_grows_with_distance():
     from ogm2pgbm_jax.gbl.config import split_config
     from ogm2pgbm_jax.gbl.residuals import _odom_residual
@@ -340,6 +383,8 @@ def test_the_global_check_finds_a_start_at_the_wrong_place(drive, offset):
     ("verify_lost", -1.3, "verify_lost must be a number >= 0"),
     ("verify_early", float("nan"), "verify_early must be a number >= 0"),
     ("verify_early_nodes", 0, "verify_early_nodes must be an integer >= 1"),
+    ("verify_recent", 1.0, r"verify_recent must be a number in \[0, 1\)"),
+    ("verify_recent", -0.1, r"verify_recent must be a number in \[0, 1\)"),
     ("relocalize", 1, "relocalize must be true or false"),
     ("free_space_near", "no", "free_space_near"),
 ])

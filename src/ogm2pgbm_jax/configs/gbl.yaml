@@ -57,6 +57,9 @@ verify_lost: 1.3        # ... or with a mean score only 1.3x higher when the tra
 verify_early: 2.0       # ... or already after verify_early_nodes nodes at 2x (a global
 verify_early_nodes: 5   # check's candidate too); a candidate from elsewhere no better than
                         # verify_lost (or 1) by then is dropped; 0: neither
+verify_recent: 0.7      # whatever the rule, a candidate wins only while an exponential average
+                        # (this memory per node) of its score minus the tracked pose's is
+                        # positive: it still explains the newest nodes better; 0: off
 offer_check: 0.0        # gmcl+gbl: after the hand-off GMCL's confident pose at another place is a
                         # candidate that wins with a mean score this many times higher; 0: no
                         # offers (a confidently wrong GMCL in disaster pulls the GBL away);

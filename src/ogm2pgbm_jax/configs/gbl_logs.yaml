@@ -11,8 +11,9 @@
 # is trustworthy, and one Intel run that GMCL handed off at a look-alike place 20 m off is
 # then brought back once GMCL finds the truth (off in gbl.yaml: in disaster worlds GMCL is
 # confidently wrong).
-# The free-space check and the faster verification of a lost pose (free_space, verify_lost,
-# verify_early) are off here: they came after the logs were measured and were not tried on them.
+# The free-space check, the faster verification of a lost pose and the recent-score rule
+# (free_space, verify_lost, verify_early, verify_recent) are off here: they came after the
+# logs were measured and were not tried on them.
 # Everything else is gbl.yaml's.  Chosen on the Intel log; the local map was switched off
 # after that failure on ACES (README, "Real logs").  Odometry that slips by 10 deg or more
 # (ACES's own) needs a wider correlative search (csm_xy 0.3, csm_yaw_deg 15), which loses
@@ -27,3 +28,4 @@ offer_check: 1.3
 free_space: 0.0
 verify_lost: 0.0
 verify_early: 0.0
+verify_recent: 0.0

@@ -111,6 +111,13 @@ class GBLConfig:
     # another place.  0: neither.
     verify_early: float = 2.0
     verify_early_nodes: int = 5
+    # Whatever the rule, a candidate wins only while it still explains the newest nodes
+    # better than the tracked pose: an exponential average (this memory per node) of its
+    # score minus the tracked pose's must be positive when it would win, or it is dropped.
+    # A look-alike place beside the truth that explained a stretch of debris better wins on
+    # the mean over ``verify_nodes`` nodes although the truth explains the last few better
+    # (world disaster of the built-in office: a drift candidate 0.6 m off).  0: off.
+    verify_recent: float = 0.7
     # gmcl+gbl: after the hand-off, a node where GMCL (still running) is confident at another
     # place (``reloc_same_*``) offers its pose as a candidate, verified like a relocalization
     # but without the failure requirement: it replaces the tracked pose when its mean score
@@ -207,6 +214,10 @@ class GBLConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0:
                 raise ParameterError(f"{name} must be a number >= 0, got {v!r}")
+        v = self.verify_recent
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
+            raise ParameterError(f"verify_recent must be a number in [0, 1) (the memory of the "
+                                 f"exponential average per node; 0: off), got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -275,6 +286,8 @@ class GBLParams(NamedTuple):
     verify_early: Any
     verify_early_nodes: Any           # int32; never (2**30) when verify_early is 0
     verify_drop: Any                  # verify_lost (or 1); -1 (never) when verify_early is 0
+    recent_memory: Any                # verify_recent
+    recent_floor: Any                 # 0; -inf (never holds back) when verify_recent is 0
     init_check: Any
     init_same_xy: Any                 # half a correlative step: the wide search moved
     init_same_yaw: Any
@@ -358,6 +371,8 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         verify_early=f(cfg.verify_early),
         verify_early_nodes=np.int32(cfg.verify_early_nodes if cfg.verify_early > 0 else 1 << 30),
         verify_drop=f((cfg.verify_lost or 1.0) if cfg.verify_early > 0 else -1.0),
+        recent_memory=f(cfg.verify_recent),
+        recent_floor=f(0.0 if cfg.verify_recent > 0 else -np.inf),
         init_check=f(cfg.init_check),
         init_same_xy=f(0.5 * cfg.csm_xy_step),
         init_same_yaw=f(0.5 * math.radians(cfg.csm_yaw_step_deg)),

@@ -185,6 +185,7 @@ class Candidate(NamedTuple):
     is_reloc: Any     # () bool, a relocalization (needs the tracked pose to fail too)
     is_offer: Any     # () bool, offered from outside (counted as a relocalization)
     is_drift: Any     # () bool, the drift check's (may end early, ``drift_early``)
+    recent: Any       # () exponential average of its score minus the tracked pose's
 
 
 class Carry(NamedTuple):
@@ -273,7 +274,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                          jnp.where(take, need, hyp.need), jnp.where(take, length, hyp.length),
                          jnp.where(take, is_reloc, hyp.is_reloc),
                          jnp.where(take, is_offer, hyp.is_offer),
-                         jnp.where(take, is_drift, hyp.is_drift))
+                         jnp.where(take, is_drift, hyp.is_drift), jnp.where(take, z, hyp.recent))
 
     def step(carry, inp):
         if inp[-1] is None:
@@ -319,11 +320,11 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
-        cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer, is_drift = hyp
+        cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer, is_drift, recent = hyp
         if k.verify:
             # The candidates tracked side by side: the same node, their own windows.
             def verify(args):
-                cand, on, age, csum, msum, mfail = args
+                cand, on, age, csum, msum, mfail, recent = args
                 cand2, (c_est, c_cov, c_sc, c_cost, c_its) = jax.vmap(
                     lambda st: one_start(st, shared, new_shared, inp))(cand)
                 cand = select(on, cand2, cand)
@@ -343,6 +344,8 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                         c_v = c_sc * jnp.where(near, 1.0, fs(c_est))
                 csum = jnp.where(on, csum + c_v, csum)
                 msum = jnp.where(on, msum + m_v, msum)
+                recent = jnp.where(on, p.recent_memory * recent + (1 - p.recent_memory) *
+                                   (c_v - m_v), recent)
                 # The tracked pose's own failures meanwhile: after a kidnapping it keeps
                 # failing, after a false alarm it recovers once the clutter is behind.
                 mfail = jnp.where(on & (states.bad > 0), mfail + 1, mfail)
@@ -366,15 +369,21 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 early = soon & (csum > p.drift_early * msum)
                 win = win | early
                 done = done | early | (soon & (csum <= msum))
-                return (cand, on & ~done, age, csum, msum, mfail), win, (c_est, c_cov, c_sc,
-                                                                         c_cost, c_its)
+                # Whatever the rule, only while it still explains the newest nodes better
+                # (``verify_recent``); one that would win otherwise is dropped.
+                behind = win & (recent <= p.recent_floor)
+                win = win & ~behind
+                done = done | behind
+                return (cand, on & ~done, age, csum, msum, mfail, recent), win, (
+                    c_est, c_cov, c_sc, c_cost, c_its)
 
             def idle(args):
                 z = jnp.zeros_like(sc)
                 return args, jnp.zeros_like(on), (est, cov, z, z, its)
 
-            (cand, on, age, csum, msum, mfail), win, (c_est, c_cov, c_sc, c_cost, c_its) = \
-                jax.lax.cond(on.any(), verify, idle, (cand, on, age, csum, msum, mfail))
+            (cand, on, age, csum, msum, mfail, recent), win, (c_est, c_cov, c_sc, c_cost,
+                                                               c_its) = \
+                jax.lax.cond(on.any(), verify, idle, (cand, on, age, csum, msum, mfail, recent))
             states = select(win, cand, states)
             est = jnp.where(win[:, None], c_est, est)
             cov = jnp.where(win[:, None, None], c_cov, cov)
@@ -393,7 +402,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                           jnp.broadcast_to(prior_sigma, offer.shape), offer, osc,
                           jnp.zeros_like(cand.bad))
         hyp = Candidate(cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer,
-                        is_drift)
+                        is_drift, recent)
         if offer is not None and k.offers:
             hyp = begin(hyp, take, new_c, p.offer_check, p.verify_nodes, False, True)
         if k.relocalize:
@@ -496,7 +505,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
                         jnp.full(s, p.init_check, jnp.float32),
                         jnp.full(s, p.verify_nodes, jnp.int32), jnp.zeros(s, bool),
-                        jnp.zeros(s, bool), jnp.zeros(s, bool))
+                        jnp.zeros(s, bool), jnp.zeros(s, bool), z)
         return Carry(states, hyp, shared)
 
     return init, step, real_step

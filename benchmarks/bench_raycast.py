@@ -14,6 +14,11 @@ threads), and ``jax-Ndev``, ``cast_rays_sharded`` with the poses split over N JA
 devices, one per core (``--cpu-devices``, default the number of cores; the ratio column
 compares this row with numpy).  Both give the same ranges bit for bit.
 
+RangeLibc rows (``RL-rm``: ray marching, ``RL-pcddt``: pruned CDDT with 112 angle bins), when
+the ``pyrangelibc-danieldugas`` package is installed: the same rays on one thread, their
+share within one cell of the exact traversal, and our sharded row's time per core (its ns
+per ray times the devices) over theirs.
+
 Times are the minimum over ``--repeats`` calls (the machine is shared: the minimum is the
 least disturbed figure); cpu_ns is the process CPU time per ray (both XLA threads), which
 varies less with the load; the load average is printed at start and end.
@@ -62,6 +67,73 @@ def query_sets(grid: og.OccupancyGrid, num_rays: int, rng: np.random.Generator):
         "random-rays": (random_poses(num_poses * beams), np.zeros(1)),
         "grid-scan": (grid_poses, circle),
     }
+
+
+THETA_DISC = 112   # RangeLibc's CDDT angle bins, as in its particle filter's settings
+_PEERS: dict = {}
+
+
+def rangelibc_casters(grid: og.OccupancyGrid, max_range: float):
+    """RangeLibc's ray marching (RM) and pruned compressed directional distance transform
+    (PCDDT) on ``grid`` (occupied cells stop a ray), built once per map; None with a message
+    when the ``pyrangelibc-danieldugas`` package is not installed."""
+    if "rangelibc" not in _PEERS:
+        try:
+            import range_libc
+        except ImportError:
+            print("# RangeLibc: not installed, its rows are skipped (pip install 'cython<3' "
+                  "setuptools wheel numpy && pip install --no-build-isolation "
+                  "pyrangelibc-danieldugas)")
+            _PEERS["rangelibc"] = None
+            return None
+        omap = range_libc.PyOMap(np.ascontiguousarray(grid.occupied.astype(np.uint8)))
+        cells = float(max_range / grid.resolution)
+        t0 = time.perf_counter()
+        pcddt = range_libc.PyCDDTCast(omap, cells, THETA_DISC)
+        pcddt.prune()
+        built = time.perf_counter() - t0
+        print(f"# RangeLibc: PCDDT ({THETA_DISC} angle bins) built and pruned in {built:.1f} s; "
+              f"one thread, ranges in cells")
+        _PEERS["rangelibc"] = {"rm": range_libc.PyRayMarching(omap, cells), "pcddt": pcddt,
+                               "omap": omap}
+    return _PEERS["rangelibc"]
+
+
+def peers(grid, poses, angles, max_range, strict, rows, label, n, repeats) -> None:
+    """RangeLibc's RM and PCDDT on the same rays (one thread): ns per ray, the share of rays
+    within one cell of the exact traversal, and our sharded kernel's time per core over
+    theirs (both CPU cores busy for ours, one for theirs)."""
+    casters = rangelibc_casters(grid, max_range)
+    if casters is None:
+        return
+    u = (poses[:, 0] - grid.origin[0]) / grid.resolution
+    v = (poses[:, 1] - grid.origin[1]) / grid.resolution
+    ins = np.ascontiguousarray(np.c_[u, v, poses[:, 2] - grid.origin[2]], np.float32)
+    ang = np.ascontiguousarray(angles, np.float32)
+    outs = np.empty(len(ins) * len(ang), np.float32)
+    ours = rows[-1]
+    per_core = ours[2] * (len(jax.devices()) if ours[0] != "jax-1dev" else 1)
+    # One (x, y, heading) row per ray (its calc_range_repeat_angles leaves the output alone
+    # in this build).
+    ray_ins = np.repeat(ins, len(ang), axis=0)
+    ray_ins[:, 2] += np.tile(ang, len(ins))
+    for name in ("rm", "pcddt"):
+        call = lambda c=casters[name]: c.calc_range_many(ray_ins, outs)
+        call()
+        best = min(_wall(call) for _ in range(max(repeats // 2, 2)))
+        ns = best / n * 1e9
+        agree = "-"
+        if strict is not None:
+            got = np.minimum(outs.reshape(strict.shape) * grid.resolution, max_range)
+            agree = f"{np.mean(np.abs(got - strict) <= grid.resolution * (1 + 1e-4)):.5f}"
+        print(f"{label:<12} {'RL-' + name:<9} {n:>9} {'-':>7} {ns:>11.1f} {ns:>7.1f} {'-':>13} "
+              f"{'-':>7}  {agree}   ({ours[0]} per core / RangeLibc {name}: {per_core / ns:.2f}x)")
+
+
+def _wall(call) -> float:
+    t0 = time.perf_counter()
+    call()
+    return time.perf_counter() - t0
 
 
 def main() -> None:
@@ -134,6 +206,7 @@ def main() -> None:
                 f"{label:<12} {kind:<9} {n:>9} {jit_s:>7.2f} {jax_ns:>11.1f} {cpu_ns:>7.1f} {np_ns:>13.1f} "
                 f"{np_ns / jax_ns:>6.1f}x  {agree:.5f}"
             )
+        peers(grid, poses, angles, args.max_range, strict, rows, label, n, args.repeats)
     readme_calls(grid, rcm, cast, args, rng)
     print(f"# load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 

@@ -37,6 +37,8 @@ before it acts on it:
   pose keeps failing and the candidate wins.  The output stays the tracked pose meanwhile.
   A tracked pose that failed at every one of those nodes is lost, and the candidate then
   needs only ``verify_lost`` times its score (``verify_early``: after a few nodes already).
+  Whatever the rule, the candidate must still explain the newest nodes better when it would
+  win (``verify_recent``: an exponential average of the score difference), or it is dropped.
 
 Two more checks run without an alarm: every ``drift_every`` nodes the **drift check** scores
 the window at poses around the tracked one (a slow slide in debris never trips the failure

@@ -3,7 +3,9 @@
     python benchmarks/bench_filters.py [--repeats 7] [--skip-sequences] [--accuracy OUTDIR]
 
 1. likelihood-field weighting of 10,000 particles x 100 beams: ns per particle x beam, JAX
-   against the vectorised numpy port of nav2's model (tests/reference/nav2_laser_ref.py);
+   against the vectorised numpy port of nav2's model (tests/reference/nav2_laser_ref.py) and
+   a plain C kernel on the same table (benchmarks/_ckernel.py, compiled on the spot when a C
+   compiler is there: one thread and OpenMP on every core), with the ratios;
 2. one AMCL update (nav2 defaults: 2,000 particles, 61 of the Hokuyo's 1081 beams) for 30
    seeds at once, per seed, against the numpy port of one update (motion, likelihood
    field, multinomial resampling with nav2's KLD rule, statistics) for one seed;

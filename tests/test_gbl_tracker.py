@@ -77,24 +77,37 @@ def test_bad_window_is_an_error():
         GBLConfig(window=0)
 
 
-def _kidnapped():
+def _two_places():
+    """The built-in office, its PGBM, and two stretches of the coverage walk far apart."""
     grid = og.builtin_map()
     pgbm = og.ogm_to_pgbm(grid)
-    lidar = og.LidarSpec()
-    rng = np.random.default_rng(3)
     a = pgbm.path[0:400:2]
     b = pgbm.path[2000:2400:2]     # far away along the walk
     assert np.hypot(*(a[-1, :2] - b[0, :2])) > 3.0
-    truth = np.concatenate([a, b])
-    ranges = np.asarray(og.cast_rays(grid, truth, lidar.angles, lidar.range_max))
+    return grid, pgbm, a, b
+
+
+def _scans_and_odometry(grid, seen, inc, rng):
+    """Noisy scans from the poses ``seen`` and odometry integrating the increments ``inc``
+    (3 % noise), as (points, valid, odom)."""
+    lidar = og.LidarSpec()
+    ranges = np.asarray(og.cast_rays(grid, seen, lidar.angles, lidar.range_max))
     ranges = np.where(ranges < lidar.range_max, ranges + rng.normal(0, 0.02, ranges.shape), np.inf)
-    inc = se2.between(truth[:-1], truth[1:])
-    inc[len(a) - 1] = [0.1, 0.0, 0.0]           # odometry knows nothing of the jump
     odom = [np.zeros(3)]
     for d in inc * (1 + rng.normal(0, 0.03, inc.shape)):
         odom.append(se2.compose(odom[-1], d))
     pts, valid = scan_points(ranges, lidar.angles, lidar.range_min, lidar.range_max, 360)
-    return grid, pgbm, truth, len(a), pts, valid, np.asarray(odom)
+    return pts, valid, np.asarray(odom)
+
+
+def _kidnapped():
+    grid, pgbm, a, b = _two_places()
+    rng = np.random.default_rng(3)
+    truth = np.concatenate([a, b])
+    inc = se2.between(truth[:-1], truth[1:])
+    inc[len(a) - 1] = [0.1, 0.0, 0.0]           # odometry knows nothing of the jump
+    pts, valid, odom = _scans_and_odometry(grid, truth, inc, rng)
+    return grid, pgbm, truth, len(a), pts, valid, odom
 
 
 @pytest.fixture(scope="module")
@@ -153,26 +166,16 @@ def test_a_candidate_no_longer_better_at_the_newest_nodes_does_not_win():
     # lost and early rules off): without verify_recent it wins after the robot is back and
     # the robot jumps to the other place; with it the candidate is dropped and the tracked
     # pose, right again, stays.
-    grid = og.builtin_map()
-    pgbm = og.ogm_to_pgbm(grid)
-    lidar = og.LidarSpec()
-    rng = np.random.default_rng(3)
-    a = pgbm.path[0:400:2]
-    b = pgbm.path[2000:2400:2]
+    grid, pgbm, a, b = _two_places()
     i0, n = 100, 38
     seen = a.copy()
     seen[i0:i0 + n] = np.concatenate([b[:n // 2], b[:n // 2][::-1]])
-    ranges = np.asarray(og.cast_rays(grid, seen, lidar.angles, lidar.range_max))
-    ranges = np.where(ranges < lidar.range_max, ranges + rng.normal(0, 0.02, ranges.shape), np.inf)
     inc = se2.between(seen[:-1], seen[1:])
     inc[i0 - 1] = [0.1, 0.0, 0.0]
     inc[i0 + n - 1] = se2.between(a[i0 - 1], a[i0 + n])
-    odom = [np.zeros(3)]
-    for d in inc * (1 + rng.normal(0, 0.03, inc.shape)):
-        odom.append(se2.compose(odom[-1], d))
-    pts, valid = scan_points(ranges, lidar.angles, lidar.range_min, lidar.range_max, 360)
+    pts, valid, odom = _scans_and_odometry(grid, seen, inc, np.random.default_rng(3))
     args = (jnp.asarray(a[0], jnp.float32), jnp.asarray(pts), jnp.asarray(valid),
-            jnp.asarray(np.asarray(odom), jnp.float32))
+            jnp.asarray(odom, jnp.float32))
     after = slice(i0 + n + 40, None)
     for recent in (0.0, 0.7):
         cfg = GBLConfig(verify_check=1.2, verify_lost=0.0, verify_early=0.0, global_check=0.0,

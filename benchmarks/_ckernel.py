@@ -9,6 +9,7 @@ message when no compiler is found or the build fails (the benchmark then skips i
 from __future__ import annotations
 
 import ctypes
+import functools
 import shutil
 import subprocess
 import tempfile
@@ -73,8 +74,10 @@ void likelihood_field(const float *particles, int64_t n, const float *bx, const 
 """
 
 
+@functools.cache
 def likelihood_field_kernel(openmp: bool = False):
-    """The C likelihood field as a Python function of numpy arrays, or None."""
+    """The C likelihood field as a Python function of numpy arrays, or None (built once per
+    process and variant)."""
     lib = compile_c(LIKELIHOOD_FIELD, "likelihood_field_omp" if openmp else "likelihood_field",
                     openmp=openmp)
     if lib is None:

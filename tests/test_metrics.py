@@ -153,3 +153,52 @@ def test_summary_skips_nan():
     s = summary([1.0, 3.0, np.nan, 2.0])
     assert (s["mean"], s["median"], s["std"], s["count"]) == (2.0, 2.0, pytest.approx(math.sqrt(2 / 3)), 3)
     assert summary([np.nan])["mean"] is None
+
+
+def test_a_global_run_is_judged_from_where_it_claims_the_pose():
+    # 1 s scans.  A global filter's spread-out mean passes the truth at 2 s by chance (0.3 m),
+    # wanders 3 m off, becomes confident at 20 s and is right from then on.  Judged on every
+    # scan, the chance pass starts the clock and the 17 s after it count as lost (failed);
+    # judged from its claim at 20 s it converges there, loses nothing and succeeds.  A run
+    # that never claims never converges.
+    from ogm2pgbm_jax.localize.metrics import claimed_from_covariance
+
+    t = np.arange(100.0)
+    e = np.full(100, 3.0)
+    e[2] = 0.3
+    e[20:] = 0.05
+    claimed = t >= 20
+    every = convergence(e, t)
+    assert every["failed"] and every["first_index"] == 2
+    assert math.isclose(every["lost_fraction"], 17 / 98)
+    got = convergence(e, t, claimed=claimed)
+    assert not got["failed"] and got["index"] == 20 and got["first_index"] == 20
+    assert got["lost_fraction"] == 0.0 and got["convergence_time_s"] == 20.0
+    never = convergence(e, t, claimed=np.zeros(100, bool))
+    assert never["failed"] and not never["converged"]
+    # Lost after the claim still counts: 10 scans 3 m off after 20 s are 12.5 % of 80.
+    e2 = e.copy()
+    e2[50:60] = 3.0
+    late = convergence(e2, t, claimed=claimed)
+    assert late["failed"] and math.isclose(late["lost_fraction"], 10 / 80)
+    # localization_metrics passes it on (seeds first).
+    est = np.zeros((2, 100, 3))
+    est[:, :, 0] = e
+    m = localization_metrics(t, est, np.zeros((100, 3)), claimed=np.stack([claimed, t >= 0]))
+    assert [s["success"] for s in m["seeds"]] == [True, False]
+    with pytest.raises(ParameterError, match="claimed must be a bool array"):
+        convergence(e, t, claimed=claimed[:50])
+    # From the first scan whose x, y and yaw variances are all below the limit on (NaN is
+    # not confident), whatever the variances do later.
+    cov = np.tile(np.diag([1.0, 1.0, 1.0]), (6, 1, 1))
+    cov[2] = np.diag([0.01, 0.2, 0.01])          # y still too uncertain
+    cov[3] = np.diag([np.nan, 0.01, 0.01])
+    cov[4] = np.diag([0.01, 0.01, 0.04])
+    np.testing.assert_array_equal(claimed_from_covariance(cov),
+                                  [False, False, False, False, True, True])
+    np.testing.assert_array_equal(claimed_from_covariance(cov, 0.3),
+                                  [False, False, True, True, True, True])
+    with pytest.raises(ParameterError, match="max_variance must be a variance > 0"):
+        claimed_from_covariance(cov, 0.0)
+    with pytest.raises(ParameterError, match="covariances must be"):
+        claimed_from_covariance(cov[:, :2])

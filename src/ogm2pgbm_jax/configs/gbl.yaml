@@ -47,6 +47,10 @@ reloc_check: 1.3        # after an alarm, the global pose is a candidate when it
 reloc_window: 6         # ... both scored on the newest 6 nodes (scans placed by the odometry)
 reloc_same_xy: 0.5      # a global pose this close to the tracked one is the tracked one
 reloc_same_yaw_deg: 15.0
+hypotheses: 1           # an alarm (or the global check) starts a candidate at each of the
+                        # global search's best separate places (each explaining the newest
+                        # nodes reloc_check x better than the tracked pose); side by side,
+                        # only the best may win; 1: one candidate
 verify_nodes: 15        # a candidate is tracked beside the tracked pose for 15 nodes and wins
 verify_check: 1.6       # only with a mean score 1.6x higher
 init_check: 1.0         # the wide start search's pose replaces the given start when it explains

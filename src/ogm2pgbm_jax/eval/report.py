@@ -123,7 +123,8 @@ TABLES = (
      TABLE1, _table1_paper_text),
     ("Table 2. Global localization: median convergence time over all runs (a failed run never "
      "converges; '-' when half or more fail) [successful/all], translational RMSE of the "
-     "successful runs (and of all runs where some failed); rules as in Table 1.",
+     "successful runs (and of all runs where some failed); rules as in Table 1, each run judged "
+     "from the scan on where it first claims the pose (x, y, yaw variances all below 0.05).",
      GLOBAL, _convergence_text),
     ("Table 2 (the paper's rule). Median convergence time over all seeds (mean ± std over the "
      "converged seeds), failures, translational RMSE mean ± std over the converged seeds.",

@@ -164,7 +164,8 @@ def markdown(result: dict[str, Any]) -> str:
              f"{result['duration_s']:g} s sequences, humans in the worlds of odd seed. GBL: "
              f"pose tracking from {result['starts']} starts perturbed by 0.3 m / 10 deg{glob}. "
              "A run succeeds when, after first coming within 0.5 m, it is farther for at most "
-             "5 % of its scans and ends within 0.5 m.")
+             "5 % of its scans and ends within 0.5 m; a global run (GMCL, GMCL+GBL) from the "
+             "scan on where it first claims the pose (x, y, yaw variances all below 0.05).")
     header = ("| method | world | runs | success | median RMSE (successful) [cm] | "
               "median RMSE (all) [cm] | max error after convergence (successful) [m] |")
     lines = [intro, "", header, "|---|---|---|---|---|---|---|"]

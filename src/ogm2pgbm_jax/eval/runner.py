@@ -62,7 +62,7 @@ METHODS = ("amcl", "gmcl", "gbl", "gmcl+gbl")
 JOBS = (("amcl", "tracking"), ("gmcl", "tracking"), ("gbl", "tracking"),
         ("amcl", "global"), ("gmcl", "global"), ("gmcl+gbl", "global"))
 LABELS = {"amcl": "AMCL", "gmcl": "GMCL", "gbl": "GBL", "gmcl+gbl": "GMCL+GBL"}
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 
 
 def _positive_int(name: str, value: Any) -> int:
@@ -430,10 +430,30 @@ class Runner:
                 poses[i] = new_p[j]
                 if covs is not None:
                     covs[i] = new_c[j]
-                # GMCL's global runs keep their covariances: GMCL+GBL hands off from them.
-                keep = new_c[j] if (method, mode) == ("gmcl", "global") else None
+                # Global runs keep their covariances: GMCL+GBL hands off from GMCL's, and
+                # a global run is judged from where it first claims the pose (confident).
+                keep = new_c[j] if mode == "global" else None
                 self.cache.save(seq_name, method, mode, key, i, new_p[j], keep)
         return poses, covs, todo, wall
+
+    def claimed(self, method: str, mode: str, seq_name: str, num_poses: int,
+                seq_digest: str) -> np.ndarray | None:
+        """(S, T) bool, where a global cell's runs claim the pose
+        (:func:`~ogm2pgbm_jax.localize.metrics.claimed_from_covariance` on the filter's
+        covariances; GMCL+GBL: its GMCL's, which it hands off from by the same test); None
+        for pose tracking.  Call after :meth:`run` (the covariances are in the cache)."""
+        from ..localize.metrics import claimed_from_covariance
+
+        if mode != "global":
+            return None
+        src = "gmcl" if method == "gmcl+gbl" else method
+        key = self.cell_key(src, "global", seq_digest)
+        _, covs, need = self._cached(src, "global", seq_name, key, self.cfg.seeds, num_poses,
+                                     True)
+        if need.any():
+            raise ParameterError(f"{LABELS[src]} global on {seq_name}: covariances missing from "
+                                 f"the cache (run the cell first)")
+        return claimed_from_covariance(covs)
 
     def run(self, method: str, mode: str, seq_name: str, seq: Any, seq_digest: str) -> JobResult:
         """One (method, mode, sequence) cell.
@@ -686,10 +706,12 @@ def reproduce(cfg: ReproduceConfig, out: Path, *, force: bool = False,
             from ..localize.sequence import sequence_arrays
 
             arr = sequence_arrays(seq)
+            claimed = runner.claimed(m, mode, s, arr.stamps.shape[0], digests[s])
             met = localization_metrics(arr.stamps, jr.poses, arr.ground_truth, cfg.threshold,
-                                       cfg.horizon)
+                                       cfg.horizon, claimed=claimed)
             trans, _ = ape_errors(jr.poses, arr.ground_truth)
-            conv_idx = convergence(trans, arr.stamps, cfg.threshold, cfg.horizon)["index"]
+            conv_idx = convergence(trans, arr.stamps, cfg.threshold, cfg.horizon,
+                                   claimed=claimed)["index"]
             sensor_s = float(arr.stamps[-1] - arr.stamps[0]) if len(arr.stamps) > 1 else 0.0
             cells.append({
                 "method": m, "mode": mode, "sequence": s, "cell_key": jr.key,

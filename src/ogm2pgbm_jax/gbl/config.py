@@ -86,6 +86,13 @@ class GBLConfig:
     # the alarm was false, tracking goes on.
     reloc_same_xy: float = 0.5
     reloc_same_yaw_deg: float = 15.0
+    # Hypotheses: an alarm (or the global check) starts a candidate at each of the global
+    # search's ``hypotheses`` best separate places (each another place than the tracked
+    # pose, explaining the newest nodes ``reloc_check`` times better); they are tracked side
+    # by side, and only the one with the best mean score may win.  After a kidnapping in
+    # debris the truth often explains the newest scans barely better than a look-alike, or
+    # a little worse: one candidate is a coin toss, several are a contest.  1: one candidate.
+    hypotheses: int = 1
     # A relocalization candidate is tracked side by side with the tracked
     # pose for ``verify_nodes`` nodes and replaces it only when its mean score over them is
     # ``verify_check`` times the tracked pose's (a look-alike place that explains a few scans
@@ -191,7 +198,7 @@ class GBLConfig:
             raise ParameterError(f"reloc_window must be an integer >= 1 node (at most the "
                                  f"window is used), got {self.reloc_window!r}")
         for name in ("drift_every", "drift_points", "drift_verify_nodes", "global_every",
-                     "drift_peaks", "drift_early_nodes", "verify_early_nodes"):
+                     "drift_peaks", "drift_early_nodes", "verify_early_nodes", "hypotheses"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {v!r}")
@@ -242,6 +249,7 @@ class GBLKernel:
     reloc_points: int = 90
     reloc_top: int = 32
     reloc_window: int = 6             # at most ``window``
+    hypotheses: int = 1               # candidate slots per start
     verify: bool = True               # verify_nodes > 0
     handoff_check: bool = True        # handoff_check > 0
     offers: bool = False              # offer_check > 0 (and verify)
@@ -338,7 +346,8 @@ def split_config(cfg: GBLConfig, mode: str = "probability") -> tuple[GBLKernel, 
         csm_points=int(cfg.csm_points), csm_refine=bool(cfg.csm_refine),
         init_search=init_search and bool(cfg.csm), relocalize=bool(cfg.relocalize),
         reloc_points=int(cfg.reloc_points), reloc_top=int(cfg.reloc_top),
-        reloc_window=min(int(cfg.reloc_window), cfg.window), verify=cfg.verify_nodes > 0,
+        reloc_window=min(int(cfg.reloc_window), cfg.window), hypotheses=int(cfg.hypotheses),
+        verify=cfg.verify_nodes > 0,
         handoff_check=cfg.handoff_check > 0,
         offers=cfg.offer_check > 0 and cfg.verify_nodes > 0,
         drift=cfg.drift_check > 0 and cfg.verify_nodes > 0, drift_every=int(cfg.drift_every),

@@ -91,7 +91,8 @@ class Matching(NamedTuple):
     points), ``local_score`` (the better of the map and a local map per point),
     ``correlative(pred, pts, valid, local=None)``, ``wide_correlative`` (a start's wider
     search), ``global_candidates`` / ``global_search`` (one scan over the whole map),
-    ``window_score`` / ``window_search`` (the same ranked on the window's newest nodes),
+    ``window_score`` / ``window_search`` (the same ranked on the window's newest nodes;
+    ``window_search_top``: its best separate places),
     ``drift_search`` (the drift check) and ``free_space_factor`` (the free-space check's
     factor on a node's score; None when the check is off)."""
 
@@ -105,6 +106,7 @@ class Matching(NamedTuple):
     window_search: Any
     drift_search: Any
     free_space_factor: Any = None
+    window_search_top: Any = None
 
 
 def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
@@ -224,10 +226,26 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
             return mean * free_space_factor(poses, wpts[-M:], use)
         return mean
 
-    def window_search(wpts, wv, wo):
+    def window_search_top(wpts, wv, wo, n):
         """The global search on the ring's newest scan, its refined candidates ranked by
-        :func:`window_score` with the free-space factor: ``(pose, that score)`` of the
-        best."""
+        :func:`window_score` with the free-space factor: ``(poses (n, 3), their scores
+        (n,))`` of the ``n`` best separate places (each the best pose left once those within
+        ``reloc_same_*`` of the ones before are set aside), best first; a score is ``-inf``
+        where no place is left."""
+        poses = global_candidates(wpts[-1], wv[-1])
+        ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo, True))(poses)
+
+        def place(ws, _):
+            i = jnp.argmax(ws)
+            d = se2.between(poses[i][None], poses)
+            same = (jnp.hypot(d[:, 0], d[:, 1]) <= p.same_xy) & (jnp.abs(d[:, 2]) <= p.same_yaw)
+            return jnp.where(same, -jnp.inf, ws), (poses[i], ws[i])
+
+        _, (best, scores) = jax.lax.scan(place, ws, None, length=n)
+        return best, scores
+
+    def window_search(wpts, wv, wo):
+        """:func:`window_search_top`'s best place: ``(pose, its score)``."""
         poses = global_candidates(wpts[-1], wv[-1])
         ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo, True))(poses)
         i = jnp.argmax(ws)
@@ -275,4 +293,4 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
 
     return Matching(score, local_score, correlative, wide_correlative, global_candidates,
                     global_search, window_score, window_search, drift_search,
-                    free_space_factor if free else None)
+                    free_space_factor if free else None, window_search_top)

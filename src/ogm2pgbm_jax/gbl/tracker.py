@@ -112,6 +112,7 @@ class _Parts(NamedTuple):
     local_map: Any
     window_score: Any
     window_search: Any
+    window_search_top: Any
     drift_search: Any
     free_space_factor: Any    # None: no free-space check
 
@@ -120,8 +121,8 @@ def _build(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> _Parts:
     m = build_matching(maps, k, p)
     w = build_window(maps, k, p)
     return _Parts(m.score, m.correlative, m.wide_correlative, m.global_search, w.solve,
-                  w.local_map, m.window_score, m.window_search, m.drift_search,
-                  m.free_space_factor)
+                  w.local_map, m.window_score, m.window_search, m.window_search_top,
+                  m.drift_search, m.free_space_factor)
 
 
 class BatchInfo(NamedTuple):
@@ -174,7 +175,10 @@ class Track(NamedTuple):
 
 
 class Candidate(NamedTuple):
-    """A pose tracked beside a start's until one wins (relocalization, start, offer)."""
+    """Poses tracked beside a start's until one wins (relocalization, start, offer, drift):
+    a leading start axis and a slot axis of ``GBLConfig.hypotheses`` when batched; the
+    start's, offer's and drift check's candidates take slot 0, a global search's best
+    separate places one slot each."""
 
     track: Track      # the candidate's own window
     on: Any           # () bool, under way
@@ -210,6 +214,8 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
     parts = _build(maps, k, p)
     field = maps.field
     K = k.window
+    H = k.hypotheses
+    slot0 = jnp.arange(H) == 0
     init_sigma = p.init_sigma
     prior_sigma = p.prior_sigma
 
@@ -257,8 +263,19 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                      jnp.int32(0))
 
     def select(mask, new, old):
+        # ``new`` where ``mask`` (its leading axes: starts, or starts x slots), else ``old``.
         return jax.tree_util.tree_map(
-            lambda a, b: jnp.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a), old, new)
+            lambda a, b: jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim)),
+                                   b, a), old, new)
+
+    def spread(tree):
+        # (S, ...) -> (S, H, ...): the same for every slot.
+        return jax.tree_util.tree_map(
+            lambda a: jnp.broadcast_to(a[:, None], (a.shape[0], H) + a.shape[1:]), tree)
+
+    def slots(tree, s):
+        # (H, ...) -> (S, H, ...): every start gets the same slots.
+        return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (s,) + a.shape), tree)
 
     def apart(a, b, xy, yaw):
         # Pose(s) ``b`` are another place than ``a``: farther than ``xy`` or turned by more
@@ -267,8 +284,9 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         return (jnp.hypot(d[..., 0], d[..., 1]) > xy) | (jnp.abs(d[..., 2]) > yaw)
 
     def begin(hyp, take, track, need, length, is_reloc, is_offer, is_drift=False):
-        # ``hyp`` with the candidate ``track`` begun where ``take``: verified over ``length``
-        # nodes, winning at ``need`` times the tracked pose's mean score.
+        # ``hyp`` with the candidates ``track`` (S, H, ...) begun in the slots ``take`` (S, H):
+        # verified over ``length`` nodes, winning at ``need`` times the tracked pose's mean
+        # score.
         z = jnp.zeros_like(hyp.score_sum)
         return Candidate(select(take, track, hyp.track), hyp.on | take,
                          jnp.where(take, 0, hyp.age), jnp.where(take, z, hyp.score_sum),
@@ -277,6 +295,10 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                          jnp.where(take, is_reloc, hyp.is_reloc),
                          jnp.where(take, is_offer, hyp.is_offer),
                          jnp.where(take, is_drift, hyp.is_drift), jnp.where(take, z, hyp.recent))
+
+    def begin_one(hyp, take, track, *args):
+        # One candidate (``take`` (S,), ``track`` (S, ...)) in slot 0.
+        return begin(hyp, take[:, None] & slot0, spread(track), *args)
 
     def step(carry, inp):
         if inp[-1] is None:
@@ -318,20 +340,43 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
             o = jax.lax.cond(wide.any(), widen, lambda o: o, over)
             o = jnp.where(wide[:, None], o, over)
             states = select(hold, jax.vmap(lambda q: fresh(q, odom, last_odom))(o), states)
-            hyp = hyp._replace(on=hyp.on & ~hold)
+            hyp = hyp._replace(on=hyp.on & ~hold[:, None])
         states, (est, cov, sc, cost, its) = jax.vmap(
             lambda st: one_start(st, shared, new_shared, inp))(states)
         reloc = jnp.zeros(est.shape[0], bool)
         cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer, is_drift, recent = hyp
         if k.verify:
             # The candidates tracked side by side: the same node, their own windows.
+            n = est.shape[0]
+            flat = lambda t: jax.tree_util.tree_map(
+                lambda a: a.reshape((n * H,) + a.shape[2:]), t)
+            unflat = lambda t: jax.tree_util.tree_map(
+                lambda a: a.reshape((n, H) + a.shape[1:]), t)
+
+            step_all = jax.vmap(lambda st: one_start(st, shared, new_shared, inp))
+
+            def every_slot(cand):
+                cand2, outs = step_all(flat(cand))
+                return unflat(cand2), unflat(outs)
+
+            def first_slot(cand):
+                # Only slot 0 under way anywhere (the start's, drift and offered candidates):
+                # the other slots are left as they are (their outputs are not read).
+                cand2, outs = step_all(jax.tree_util.tree_map(lambda a: a[:, 0], cand))
+                put = lambda a, b: a.at[:, 0].set(b)
+                return (jax.tree_util.tree_map(put, cand, cand2),
+                        jax.tree_util.tree_map(lambda b: jnp.repeat(b[:, None], H, 1), outs))
+
             def verify(args):
                 cand, on, age, csum, msum, mfail, recent = args
-                cand2, (c_est, c_cov, c_sc, c_cost, c_its) = jax.vmap(
-                    lambda st: one_start(st, shared, new_shared, inp))(cand)
+                if H == 1:
+                    cand2, outs = every_slot(cand)
+                else:
+                    cand2, outs = jax.lax.cond(on[:, 1:].any(), every_slot, first_slot, cand)
+                c_est, c_cov, c_sc, c_cost, c_its = outs
                 cand = select(on, cand2, cand)
                 age = jnp.where(on, age + 1, age)
-                c_v, m_v = c_sc, sc
+                c_v, m_v = c_sc, sc[:, None]
                 if parts.free_space_factor is not None:
                     # The free-space check's factor of the node's beams: on the candidate,
                     # and on the tracked pose too where the candidate lies near it (the
@@ -339,18 +384,20 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                     # candidate from elsewhere is only held back by it: where walls have
                     # collapsed the truth's beams cross the map's walls as well.
                     fs = jax.vmap(lambda q: parts.free_space_factor(q, pts, valid))
+                    c_fs = fs(c_est.reshape(-1, 3)).reshape(c_sc.shape)
                     near = ~(is_reloc | is_offer)
                     if k.free_space_near:
-                        c_v, m_v = c_sc * fs(c_est), sc * jnp.where(near, fs(est), 1.0)
+                        c_v, m_v = c_sc * c_fs, sc[:, None] * jnp.where(near, fs(est)[:, None],
+                                                                          1.0)
                     else:
-                        c_v = c_sc * jnp.where(near, 1.0, fs(c_est))
+                        c_v = c_sc * jnp.where(near, 1.0, c_fs)
                 csum = jnp.where(on, csum + c_v, csum)
                 msum = jnp.where(on, msum + m_v, msum)
                 recent = jnp.where(on, p.recent_memory * recent + (1 - p.recent_memory) *
                                    (c_v - m_v), recent)
                 # The tracked pose's own failures meanwhile: after a kidnapping it keeps
                 # failing, after a false alarm it recovers once the clutter is behind.
-                mfail = jnp.where(on & (states.bad > 0), mfail + 1, mfail)
+                mfail = jnp.where(on & (states.bad > 0)[:, None], mfail + 1, mfail)
                 done = on & (age >= length)
                 still = ~is_reloc | (mfail >= p.verify_fail_nodes)
                 win = done & (csum > need * msum) & still
@@ -376,28 +423,50 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 behind = win & (recent <= p.recent_floor)
                 win = win & ~behind
                 done = done | behind
-                return (cand, on & ~done, age, csum, msum, mfail, recent), win, (
-                    c_est, c_cov, c_sc, c_cost, c_its)
+                # Of a start's slots only the one with the best mean score (relative to the
+                # tracked pose's over the same nodes) may win; then all of them end.
+                ratio = csum / jnp.maximum(msum, 1e-30)
+                lead = ratio >= jnp.max(jnp.where(on, ratio, -jnp.inf), axis=1, keepdims=True)
+                win = win & lead
+                best = jnp.argmax(jnp.where(win, ratio, -jnp.inf), axis=1)
+                won = win.any(axis=1)
+                take = lambda a: jnp.take_along_axis(
+                    a, best.reshape((-1, 1) + (1,) * (a.ndim - 2)), axis=1)[:, 0]
+                kind = take(is_reloc | is_offer)
+                return (cand, on & ~done & ~won[:, None], age, csum, msum, mfail, recent), \
+                    won, take, kind, (c_est, c_cov, c_sc, c_cost, c_its)
 
             def idle(args):
                 z = jnp.zeros_like(sc)
-                return args, jnp.zeros_like(on), (est, cov, z, z, its)
+                won = jnp.zeros_like(on[:, 0])
+                outs = spread((est, cov, z, z, its))
+                return args, won, lambda a: a[:, 0], won, outs
 
-            (cand, on, age, csum, msum, mfail, recent), win, (c_est, c_cov, c_sc, c_cost,
-                                                               c_its) = \
-                jax.lax.cond(on.any(), verify, idle, (cand, on, age, csum, msum, mfail, recent))
-            states = select(win, cand, states)
+            def chosen_slot(branch):
+                # The branch's state and, per start, the outputs and window of the slot that
+                # won (slot 0 where none did).
+                def run(args):
+                    args, won, take, kind, outs = branch(args)
+                    pick = lambda t: jax.tree_util.tree_map(take, t)
+                    return args, won, kind, pick(args[0]), pick(outs)
+                return run
+
+            verified, unverified = chosen_slot(verify), chosen_slot(idle)
+            (cand, on, age, csum, msum, mfail, recent), win, kind, chosen, (
+                c_est, c_cov, c_sc, c_cost, c_its) = jax.lax.cond(
+                    on.any(), verified, unverified, (cand, on, age, csum, msum, mfail, recent))
+            states = select(win, chosen, states)
             est = jnp.where(win[:, None], c_est, est)
             cov = jnp.where(win[:, None, None], c_cov, cov)
             sc = jnp.where(win, c_sc, sc)
             cost = jnp.where(win, c_cost, cost)
             its = jnp.where(win, c_its, its)
-            reloc = win & (is_reloc | is_offer)
+            reloc = win & kind
             is_offer = is_offer & on
         if offer is not None and k.offers:
             # A pose offered from outside (GMCL after the hand-off) at another place starts a
             # candidate where none is under way (see ``GBLConfig.offer_check``).
-            take = offered & ~on & apart(est, offer, same_xy, same_yaw)
+            take = offered & ~on.any(axis=1) & apart(est, offer, same_xy, same_yaw)
             osc = jax.vmap(lambda q: parts.score(field, q, pts, valid))(offer)
             new_c = Track(jax.vmap(lambda q: jnp.tile(q, (K, 1)))(offer),
                           jnp.zeros_like(cand.slot_ok).at[:, -1].set(True), offer,
@@ -406,33 +475,46 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         hyp = Candidate(cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer,
                         is_drift, recent)
         if offer is not None and k.offers:
-            hyp = begin(hyp, take, new_c, p.offer_check, p.verify_nodes, False, True)
+            hyp = begin_one(hyp, take, new_c, p.offer_check, p.verify_nodes, False, True)
         if k.relocalize:
             # A lost start (with no candidate under way) searches the whole map.
-            lost = (states.bad >= p.fail_nodes) & ~hyp.on
+            lost = (states.bad >= p.fail_nodes) & ~hyp.on.any(axis=1)
+
+            def places(check):
+                # The global search's best ``H`` separate places as fresh windows (H, ...),
+                # and where each is a candidate for a start (S, H): another place than its
+                # tracked pose that explains the newest nodes ``check`` times better.
+                poses, sg = parts.window_search_top(*ring, H)
+                st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
+                sc2 = jax.vmap(lambda q: parts.score(field, q, pts, valid))(poses)
+                other = apart(est[:, None], poses[None], same_xy, same_yaw)
+                ok = other & (sg[None] > check * st_[:, None])
+                new = jax.vmap(lambda q, c: Track(
+                    jnp.tile(q, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), q, prior_sigma, q,
+                    c, jnp.int32(0)))(poses, sc2)
+                return new, ok
 
             def reset(args):
                 states, est, sc, hyp, _ = args
-                pose, sg = parts.window_search(*ring)
-                st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
-                sc2 = parts.score(field, pose, pts, valid)
-                # The global pose is a candidate only where it explains the newest nodes
+                # A global place is a candidate only where it explains the newest nodes
                 # clearly better than the tracked pose, and is another place: a drop of the
                 # score by people or clutter in view is no reason to look elsewhere (the
                 # tracked pose then stays, and the failure count starts over).
-                other = apart(est, jnp.broadcast_to(pose, est.shape), same_xy, same_yaw)
-                accept = lost & other & (sg > p.reloc_check * st_)
-                new_st = Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
-                               prior_sigma, pose, sc2, jnp.int32(0))
-                pick = lambda m, a, b: jnp.where(m.reshape((-1,) + (1,) * (a.ndim - 1)),
-                                                 b[None] if b.ndim < a.ndim else b, a)
+                new_st, ok = places(p.reloc_check)
+                accept = lost[:, None] & ok
                 states = states._replace(bad=jnp.where(lost, 0, states.bad).astype(jnp.int32))
                 if k.verify:
-                    # ... which is then tracked beside it (see ``verify``).
-                    hyp = begin(hyp, accept, new_st, p.verify_check, p.verify_nodes, True, False)
-                    return states, est, sc, hyp, jnp.zeros_like(accept)
-                states = Track(*(pick(accept, a, b) for a, b in zip(states, new_st)))
-                return states, pick(accept, est, pose), jnp.where(accept, sc2, sc), hyp, accept
+                    # ... which are then tracked beside it (see ``verify``).
+                    hyp = begin(hyp, accept, slots(new_st, est.shape[0]), p.verify_check,
+                                p.verify_nodes, True, False)
+                    return states, est, sc, hyp, jnp.zeros_like(lost)
+                # Without verification the best place is taken at once.
+                jump = accept[:, 0]
+                best = jax.tree_util.tree_map(lambda a: a[0], new_st)
+                pick = lambda a, b: jnp.where(jump.reshape((-1,) + (1,) * (a.ndim - 1)),
+                                              b[None] if b.ndim < a.ndim else b, a)
+                states = Track(*(pick(a, b) for a, b in zip(states, best)))
+                return states, pick(est, best.last_pose), pick(sc, best.typical), hyp, jump
 
             states, est, sc, hyp, jumped = jax.lax.cond(
                 lost.any(), reset, lambda a: a, (states, est, sc, hyp, jnp.zeros_like(lost)))
@@ -447,7 +529,7 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                 other = apart(est, best, p.drift_same_xy, p.drift_same_yaw)
                 # Not while the tracked pose fails: that is the global search's case (a
                 # kidnapping), and a candidate under way would hold it off.
-                take = ~hyp.on & (states.bad == 0) & other & (ratio > p.drift_check)
+                take = ~hyp.on.any(axis=1) & (states.bad == 0) & other & (ratio > p.drift_check)
                 # The correction carries the whole window (and its prior) along.
                 corr = se2.compose(best, se2.inverse(est))                       # (S, 3)
                 moved = states._replace(
@@ -455,26 +537,21 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
                     prior=se2.compose(corr, states.prior), last_pose=best,
                     typical=jax.vmap(lambda q: parts.score(field, q, pts, valid))(best),
                     bad=jnp.zeros_like(states.bad))
-                return begin(hyp, take, moved, p.drift_verify, p.drift_verify_nodes, False, False,
-                             True)
+                return begin_one(hyp, take, moved, p.drift_verify, p.drift_verify_nodes, False,
+                                 False, True)
 
-            due = (nodes % k.drift_every == k.drift_every - 1) & (~hyp.on).any()
+            due = (nodes % k.drift_every == k.drift_every - 1) & (~hyp.on.any(axis=1)).any()
             hyp = jax.lax.cond(due, drift, lambda h: h, hyp)
         if k.global_check:
             # The global check (``GBLConfig.global_check``): every ``global_every`` nodes the
             # global search's pose competes with every start that has no candidate.
             def global_check(hyp):
-                pose, sg = parts.window_search(*ring)
-                st_ = jax.vmap(lambda q: parts.window_score(q, *ring))(est)
-                other = apart(est, jnp.broadcast_to(pose, est.shape), same_xy, same_yaw)
-                take = ~hyp.on & other & (sg > p.global_check * st_)
-                new = Track(jnp.tile(pose, (K, 1)), jnp.zeros(K, bool).at[-1].set(True), pose,
-                            prior_sigma, pose, parts.score(field, pose, pts, valid), jnp.int32(0))
-                new = jax.tree_util.tree_map(
-                    lambda a: jnp.broadcast_to(a, (est.shape[0],) + a.shape), new)
-                return begin(hyp, take, new, p.verify_check, p.verify_nodes, False, True)
+                new, ok = places(p.global_check)
+                take = ~hyp.on.any(axis=1)[:, None] & ok
+                return begin(hyp, take, slots(new, est.shape[0]), p.verify_check,
+                             p.verify_nodes, False, True)
 
-            due = (nodes % k.global_every == k.global_every - 1) & (~hyp.on).any()
+            due = (nodes % k.global_every == k.global_every - 1) & (~hyp.on.any(axis=1)).any()
             hyp = jax.lax.cond(due, global_check, lambda h: h, hyp)
         return Carry(states, hyp, new_shared), (est, cov, BatchInfo(sc, cost, its, reloc))
 
@@ -502,12 +579,12 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
         states = start(init_poses)
         shared = Ring(jnp.zeros((K, n, 2), jnp.float32), jnp.zeros((K, n), bool),
                       jnp.tile(odom0, (K, 1)), odom0, jnp.int32(0))
-        # The candidates (see ``verify``); at the start, the wide search's pose.
-        z = jnp.zeros(s, jnp.float32)
-        hyp = Candidate(cand, on, jnp.zeros(s, jnp.int32), z, z, jnp.zeros(s, jnp.int32),
-                        jnp.full(s, p.init_check, jnp.float32),
-                        jnp.full(s, p.verify_nodes, jnp.int32), jnp.zeros(s, bool),
-                        jnp.zeros(s, bool), jnp.zeros(s, bool), z)
+        # The candidates (see ``verify``); at the start, the wide search's pose in slot 0.
+        z = jnp.zeros((s, H), jnp.float32)
+        no = jnp.zeros((s, H), bool)
+        hyp = Candidate(spread(cand), on[:, None] & slot0, jnp.zeros((s, H), jnp.int32), z, z,
+                        jnp.zeros((s, H), jnp.int32), jnp.full((s, H), p.init_check, jnp.float32),
+                        jnp.full((s, H), p.verify_nodes, jnp.int32), no, no, no, z)
         return Carry(states, hyp, shared)
 
     return init, step, real_step

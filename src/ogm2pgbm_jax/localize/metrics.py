@@ -17,7 +17,10 @@ Two convergence rules, side by side in every ``metrics.json``:
   from which its error *stays* within ``threshold``, excursions shorter than
   ``max_excursion_s`` (2 s) allowed; it **failed** if it never does (or only after
   ``horizon``), if more than ``max_lost_fraction`` (5 %) of its scans after it first came
-  within ``threshold`` are farther than that, or if its last pose is farther.
+  within ``threshold`` are farther than that, or if its last pose is farther.  A global
+  localizer is judged from the scan on where it first claims the pose (is confident:
+  :func:`claimed_from_covariance`); before it, it has not found the robot yet, and its
+  spread-out mean passing the truth by chance is no "first within ``threshold``".
 
 Per run: RMSE from the (robust) convergence stamp on -- for a run that never converges from
 the first stamp within ``threshold``, or over the whole run if there is none, so that a lost
@@ -113,8 +116,8 @@ def _scan_durations(t: np.ndarray) -> np.ndarray:
 
 
 def convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5, horizon: float = 0.95,
-                max_excursion_s: float = 2.0, max_lost_fraction: float = 0.05
-                ) -> dict[str, np.ndarray]:
+                max_excursion_s: float = 2.0, max_lost_fraction: float = 0.05,
+                claimed: Any = None) -> dict[str, np.ndarray]:
     """The robust convergence rule for translation errors ``(..., T)`` at ``stamps`` (T,).
 
     A stretch of consecutive scans farther than ``threshold`` is an *excursion*; it lasts
@@ -122,6 +125,14 @@ def convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5, horizon:
     follows).  The run converges at the first scan within ``threshold`` after its last
     excursion of ``max_excursion_s`` or longer (at its first scan within ``threshold`` when
     there is none).
+
+    ``claimed`` (``(..., T)`` bool, or None: every scan): where the method claims to know the
+    pose (a global localizer is confident, see :func:`claimed_from_covariance`).  The scans
+    before a run's first claimed scan are *not yet localized*: they count as farther than
+    ``threshold`` (no convergence, no first scan within it before the claim), so a filter's
+    spread-out mean that passes the truth by chance before it has found the robot neither
+    starts the clock of the lost time nor hides behind it; the time to the claim is
+    convergence time.  A run that never claims never converges.
 
     Returns:
         dict of arrays over the leading axes: ``index`` (int, convergence scan, -1 if never),
@@ -139,6 +150,13 @@ def convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5, horizon:
     lead = e.shape[:-1]
     flat = e.reshape(-1, e.shape[-1])
     n, T = flat.shape
+    if claimed is not None:
+        c = np.asarray(claimed)
+        if c.shape != e.shape or c.dtype != bool:
+            raise ParameterError(f"claimed must be a bool array shaped like the errors {e.shape}, "
+                                 f"got {c.dtype} {c.shape}")
+        # Not yet localized before the first claimed scan (from then on every scan counts).
+        flat = np.where(np.cumsum(c.reshape(n, T), axis=-1) > 0, flat, np.inf)
     dur = _scan_durations(t)
     index = np.full(n, -1, np.int64)
     first = np.full(n, -1, np.int64)
@@ -175,6 +193,22 @@ def convergence(trans_errors: Any, stamps: Any, threshold: float = 0.5, horizon:
     return {k: v.reshape(lead) for k, v in out.items()}
 
 
+def claimed_from_covariance(covariances: Any, max_variance: float = 0.05) -> np.ndarray:
+    """``(..., T)`` bool: from the first scan on whose x, y and yaw variances (``(..., T, 3,
+    3)``) are all below ``max_variance`` (m^2, m^2, rad^2) -- a global localizer claims the
+    pose once it is that confident (GMCL+GBL hands off to the GBL by the same test,
+    :func:`~ogm2pgbm_jax.gbl.run_gmcl_gbl`'s ``handoff_cov``)."""
+    c = np.asarray(covariances, np.float64)
+    if c.ndim < 3 or c.shape[-2:] != (3, 3):
+        raise ParameterError(f"covariances must be (..., T, 3, 3), got {c.shape}")
+    if not (isinstance(max_variance, (int, float)) and math.isfinite(max_variance)
+            and max_variance > 0):
+        raise ParameterError(f"max_variance must be a variance > 0, got {max_variance!r}")
+    var = np.diagonal(c, axis1=-2, axis2=-1)
+    ok = (var < max_variance).all(-1) & np.isfinite(var).all(-1)
+    return np.cumsum(ok, axis=-1) > 0
+
+
 def summary(values: Any) -> dict[str, float | None]:
     """Mean, median, std (population), min, max over the finite values (None if none)."""
     v = np.asarray(values, np.float64).reshape(-1)
@@ -201,13 +235,15 @@ def _median_time_all(time_s: np.ndarray, failed: np.ndarray) -> float | None:
 
 def localization_metrics(stamps: Any, estimates: Any, reference: Any, threshold: float = 0.5,
                          horizon: float = 0.95, relocalizations: Any = None,
-                         max_excursion_s: float = 2.0, max_lost_fraction: float = 0.05
-                         ) -> dict[str, Any]:
+                         max_excursion_s: float = 2.0, max_lost_fraction: float = 0.05,
+                         claimed: Any = None) -> dict[str, Any]:
     """Per-seed and summary metrics of runs ``(S, T, 3)`` against ``reference`` (T, 3).
 
     Args:
         relocalizations: (S,) counts (or (S, T) flags) of the method's relocalizations, or
             None when it reports none.
+        claimed: (S, T) (or (T,)) bool, where the method claims the pose (see
+            :func:`convergence`); None: every scan (pose tracking).
         others: the two rules' parameters (:func:`convergence`, :func:`paper_convergence`).
 
     Returns:
@@ -236,7 +272,11 @@ def localization_metrics(stamps: Any, estimates: Any, reference: Any, threshold:
     trans, rot = ape_errors(est, reference)
     n, T = trans.shape
     paper = paper_convergence(trans, stamps, threshold, horizon)
-    conv = convergence(trans, stamps, threshold, horizon, max_excursion_s, max_lost_fraction)
+    if claimed is not None:
+        claimed = np.asarray(claimed)
+        claimed = claimed[None] if claimed.ndim == 1 else claimed
+    conv = convergence(trans, stamps, threshold, horizon, max_excursion_s, max_lost_fraction,
+                       claimed)
     t_idx = np.arange(T)[None, :]
     p_part = (paper["index"][:, None] >= 0) & (t_idx >= paper["index"][:, None])
     # The robust RMSE is over the converged part; a run that never converges is measured

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError
-from .metrics import localization_metrics
+from .metrics import claimed_from_covariance, localization_metrics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,12 +44,21 @@ class RunResult:
     def num_seeds(self) -> int:
         return int(self.poses.shape[0])
 
-    def metrics(self, threshold: float = 0.5, horizon: float = 0.95) -> dict[str, Any]:
-        """``metrics.json`` content (see :func:`ogm2pgbm_jax.localize.metrics.localization_metrics`)."""
+    def metrics(self, threshold: float = 0.5, horizon: float = 0.95,
+                claim_variance: float = 0.05) -> dict[str, Any]:
+        """``metrics.json`` content (see :func:`ogm2pgbm_jax.localize.metrics.localization_metrics`).
+
+        A global localization run is judged from the scan on where it first claims the pose:
+        its x, y and yaw variances all below ``claim_variance`` (m^2, m^2, rad^2; GMCL+GBL's
+        hand-off test, ``run_gmcl_gbl(handoff_cov=0.05)``), see
+        :func:`~ogm2pgbm_jax.localize.metrics.convergence`.  Pose tracking: every scan."""
         if self.ground_truth is None:
             raise ParameterError(f"sequence {self.sequence!r} has no ground truth to score against")
         reloc = getattr(self.info, "relocalized", None)    # GBL: (S, T) flags
+        claimed = claimed_from_covariance(self.covariances, claim_variance) \
+            if self.global_localization else None
         out = localization_metrics(self.stamps, self.poses, self.ground_truth, threshold, horizon,
-                                   relocalizations=reloc)
+                                   relocalizations=reloc, claimed=claimed)
         return {"method": self.method, "sequence": self.sequence, "num_seeds": self.num_seeds,
-                "global_localization": self.global_localization, **out}
+                "global_localization": self.global_localization,
+                "claim_variance": claim_variance if self.global_localization else None, **out}

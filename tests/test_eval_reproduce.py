@@ -91,16 +91,24 @@ def test_numbers_equal_an_independent_recomputation(run):
         for i, s in enumerate(cell["metrics"]["seeds"]):
             with np.load(cache / f"seed{i:03d}.npz") as z:
                 p = z["poses"].astype(np.float64)
+                cov = z["covariances"] if cell["mode"] == "global" else None
             e = np.sqrt((p[:, 0] - gt[:, 0]) ** 2 + (p[:, 1] - gt[:, 1]) ** 2)
             dyaw = np.angle(np.exp(1j * (p[:, 2] - gt[:, 2])))
-            ok = np.nonzero(e <= 0.5)[0]
-            # The robust rule.
-            k = _robust_index(e, stamps)
+            # The robust rule; a global run from its first scan with x, y and yaw variances
+            # all below 0.05 on (its claim: not yet localized before it).
+            er = e.copy()
+            if cov is not None:
+                sure = np.flatnonzero((np.stack([cov[:, j, j] for j in range(3)], 1) < 0.05)
+                                      .all(1))
+                er[:sure[0] if sure.size else len(er)] = np.inf
+            ok = np.nonzero(er <= 0.5)[0]
+            k = _robust_index(er, stamps)
             first = ok[0] if ok.size else 0
             frm = k if k >= 0 else first
-            lost = np.mean(e[first:] > 0.5) if ok.size else 1.0
+            lost = np.mean(er[first:] > 0.5) if ok.size else 1.0
             failed = k < 0 or stamps[k] - stamps[0] > 0.95 * (stamps[-1] - stamps[0]) \
                 or lost > 0.05 or e[-1] > 0.5
+            ok = np.nonzero(e <= 0.5)[0]            # the paper's rule below: every scan
             assert s["failed"] == failed and s["success"] == (not failed)
             assert s["trans_rmse_m"] == pytest.approx(math.sqrt(np.mean(e[frm:] ** 2)), rel=1e-9)
             assert s["rot_rmse_deg"] == pytest.approx(

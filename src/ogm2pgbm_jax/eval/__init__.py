@@ -4,7 +4,8 @@
 from .._lazy import lazy_exports
 
 __getattr__, __dir__ = lazy_exports(__name__, globals(), {
-    "..localize.metrics": ["align_poses", "ape", "ape_errors", "associate", "convergence",
+    "..localize.metrics": ["align_poses", "ape", "ape_errors", "associate",
+                 "claimed_from_covariance", "convergence",
                  "distance_pairs", "localization_metrics", "paper_convergence", "rmse", "rpe",
                  "stats", "summary", "umeyama_se2"],
 })
@@ -15,6 +16,7 @@ __all__ = [
     "ape",
     "ape_errors",
     "associate",
+    "claimed_from_covariance",
     "convergence",
     "distance_pairs",
     "localization_metrics",

@@ -468,10 +468,11 @@ def _bind(k: GBLKernel, maps: GBLMaps, p: GBLParams):
             # candidate where none is under way (see ``GBLConfig.offer_check``).
             take = offered & ~on.any(axis=1) & apart(est, offer, same_xy, same_yaw)
             osc = jax.vmap(lambda q: parts.score(field, q, pts, valid))(offer)
+            n_off = offer.shape[0]
             new_c = Track(jax.vmap(lambda q: jnp.tile(q, (K, 1)))(offer),
-                          jnp.zeros_like(cand.slot_ok).at[:, -1].set(True), offer,
+                          jnp.zeros((n_off, K), bool).at[:, -1].set(True), offer,
                           jnp.broadcast_to(prior_sigma, offer.shape), offer, osc,
-                          jnp.zeros_like(cand.bad))
+                          jnp.zeros(n_off, jnp.int32))
         hyp = Candidate(cand, on, age, csum, msum, mfail, need, length, is_reloc, is_offer,
                         is_drift, recent)
         if offer is not None and k.offers:

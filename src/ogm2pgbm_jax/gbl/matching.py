@@ -226,14 +226,18 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
             return mean * free_space_factor(poses, wpts[-M:], use)
         return mean
 
+    def ranked(wpts, wv, wo):
+        # The global search's refined candidates on the newest scan and their window scores.
+        poses = global_candidates(wpts[-1], wv[-1])
+        return poses, jax.vmap(lambda q: window_score(q, wpts, wv, wo, True))(poses)
+
     def window_search_top(wpts, wv, wo, n):
         """The global search on the ring's newest scan, its refined candidates ranked by
         :func:`window_score` with the free-space factor: ``(poses (n, 3), their scores
         (n,))`` of the ``n`` best separate places (each the best pose left once those within
         ``reloc_same_*`` of the ones before are set aside), best first; a score is ``-inf``
         where no place is left."""
-        poses = global_candidates(wpts[-1], wv[-1])
-        ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo, True))(poses)
+        poses, ws = ranked(wpts, wv, wo)
 
         def place(ws, _):
             i = jnp.argmax(ws)
@@ -246,8 +250,7 @@ def build_matching(maps: GBLMaps, k: GBLKernel, p: GBLParams) -> Matching:
 
     def window_search(wpts, wv, wo):
         """:func:`window_search_top`'s best place: ``(pose, its score)``."""
-        poses = global_candidates(wpts[-1], wv[-1])
-        ws = jax.vmap(lambda q: window_score(q, wpts, wv, wo, True))(poses)
+        poses, ws = ranked(wpts, wv, wo)
         i = jnp.argmax(ws)
         return poses[i], ws[i]
 

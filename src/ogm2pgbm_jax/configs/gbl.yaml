@@ -3,6 +3,8 @@
 # Use: localize --method gbl --gbl-config gbl  |  og.gbl.load_config("gbl")
 window: 10              # nodes in the sliding window
 points: 360             # scan points per node (evenly subsampled beams)
+surface_sampling: 0.0   # points evenly spaced by beam (0) or along the seen surface (1): a near
+                        # line of debris then cannot outweigh the walls behind it
 node_distance: 0.20     # motion filter for new nodes (the window spans ~2 m of path)
 node_angle_deg: 6.0
 sigma_p: 0.2            # scan residual (1 - p) / sigma_p on the PGBM's probability

@@ -18,6 +18,12 @@ class GBLConfig:
 
     window: int = 10
     points: int = 360                 # scan points per node (evenly subsampled beams)
+    # How the node's points are chosen from the beams (``scan_points``): 0 evenly spaced
+    # beams, so near surfaces get most of them (a line of debris 1 m away gets ten times the
+    # points of a wall as long 10 m away, and a pose that puts that line on a wall behind it
+    # outscores the truth); 1 evenly along the length of surface the scan sees, so every
+    # metre weighs the same; in between, a blend.
+    surface_sampling: float = 0.0
     # Motion filter for new nodes.  0.2 m: the 10-node window spans ~2 m of path, enough
     # context to ride through clutter and people (0.1 m: 1 m, which drifts in disaster), and
     # half the nodes per second.
@@ -207,6 +213,10 @@ class GBLConfig:
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ParameterError(f"{name} must be true or false, got "
                                      f"{getattr(self, name)!r}")
+        if not 0.0 <= self.surface_sampling <= 1.0:
+            raise ParameterError(f"surface_sampling must be within [0, 1] (0: evenly spaced "
+                                 f"beams, 1: evenly along the surface), got "
+                                 f"{self.surface_sampling!r}")
         if not isinstance(self.points, int) or self.points < 1:
             raise ParameterError(f"points must be an integer >= 1, got {self.points!r}")
         for name in ("node_distance", "node_angle_deg", "sigma_p", "sigma_d", "loss_scale",

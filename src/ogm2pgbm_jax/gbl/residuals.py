@@ -49,19 +49,63 @@ def probability_field(pgbm: Any, blur_cells: float = 1.0, unknown: float = 0.1) 
                  jnp.float32(res), jnp.float32(unknown))
 
 
+#: In ``surface`` sampling a jump from one surface to the next (a door, the end of a piece of
+#: furniture) counts as at most this far (m): the gap is not surface.
+SURFACE_GAP = 0.25
+
+
 def scan_points(ranges: np.ndarray, angles: np.ndarray, range_min: float, range_max: float,
-                num_points: int) -> tuple[np.ndarray, np.ndarray]:
-    """(T, B) ranges -> (T, P, 2) sensor-frame points of P evenly chosen beams, and (T, P)
-    validity (finite, within the range limits)."""
+                num_points: int, surface: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(T, B) ranges -> (T, P, 2) sensor-frame points of P chosen beams, and (T, P) validity
+    (finite, within the range limits).
+
+    ``surface`` 0 chooses P evenly spaced beams: near surfaces then get most of the points
+    (a line of debris 1 m away gets ten times the points of a wall as long 10 m away).
+    ``surface`` 1 chooses, per scan, P valid beams evenly spaced along the length of
+    surface the scan sees (the distance between consecutive hits, a jump counting as at most
+    :data:`SURFACE_GAP`), so every metre of surface weighs the same; in between, evenly
+    spaced in that blend of beam count and length.  Unused slots are invalid."""
     b = ranges.shape[1]
-    sel = np.unique(np.linspace(0, b - 1, min(num_points, b)).round().astype(int))
-    if len(sel) < num_points:   # fewer beams than points: pad with invalid slots
-        sel = np.r_[sel, np.full(num_points - len(sel), sel[-1])]
-    r = ranges[:, sel].astype(np.float64)
-    valid = np.isfinite(r) & (r >= range_min) & (r < range_max)
-    valid[:, len(np.unique(sel)):] = False
-    r = np.where(valid, r, 0.0)
-    pts = np.stack([r * np.cos(angles[sel]), r * np.sin(angles[sel])], -1)
+    if not 0.0 <= surface <= 1.0:
+        raise ParameterError(f"surface must be within [0, 1], got {surface!r}")
+    if surface == 0.0:
+        sel = np.unique(np.linspace(0, b - 1, min(num_points, b)).round().astype(int))
+        if len(sel) < num_points:   # fewer beams than points: pad with invalid slots
+            sel = np.r_[sel, np.full(num_points - len(sel), sel[-1])]
+        r = ranges[:, sel].astype(np.float64)
+        valid = np.isfinite(r) & (r >= range_min) & (r < range_max)
+        valid[:, len(np.unique(sel)):] = False
+        r = np.where(valid, r, 0.0)
+        pts = np.stack([r * np.cos(angles[sel]), r * np.sin(angles[sel])], -1)
+        return pts.astype(np.float32), valid
+    r = ranges.astype(np.float64)
+    ok = np.isfinite(r) & (r >= range_min) & (r < range_max)
+    r = np.where(ok, r, 0.0)
+    x, y = r * np.cos(angles), r * np.sin(angles)
+    t, beams = np.indices(ok.shape)
+    # Each beam's position along the scan: its valid predecessors' count and the surface
+    # length up to it (invalid beams repeat the last valid one's position).
+    last = np.maximum.accumulate(np.where(ok, beams, -1), axis=1)
+    lx, ly = np.take_along_axis(x, last.clip(0), 1), np.take_along_axis(y, last.clip(0), 1)
+    step = np.minimum(np.hypot(np.diff(lx, axis=1), np.diff(ly, axis=1)), SURFACE_GAP)
+    step = np.where(last[:, :-1] >= 0, step, 0.0)
+    length = np.concatenate([np.zeros((len(r), 1)), np.cumsum(step, axis=1)], 1)
+    count = np.cumsum(ok, axis=1) - 1.0
+    n = ok.sum(1, keepdims=True)
+    pos = surface * length / np.maximum(length[:, -1:], 1e-12) + \
+        (1.0 - surface) * count / np.maximum(n - 1.0, 1.0)
+    pos = np.where(last >= 0, pos, -1.0)          # before the first valid beam: never chosen
+    # The first beam at or past each of P evenly spaced positions, per scan (one sorted
+    # search over all scans: scan i's positions, within [-1, 1], are shifted by 3 i).
+    target = np.linspace(0.0, 1.0 - 1e-9, num_points)[None] + 3.0 * np.arange(len(r))[:, None]
+    flat = np.searchsorted((pos + 3.0 * t).ravel(), target.ravel()).reshape(target.shape)
+    flat = np.minimum(flat, np.arange(1, len(r) + 1)[:, None] * beams.shape[1] - 1)
+    sel = flat - np.arange(len(r))[:, None] * beams.shape[1]
+    take = lambda a: np.take_along_axis(a, sel, 1)
+    valid = take(ok) & (n > 0)
+    # A beam chosen twice (fewer valid beams than points) counts once.
+    valid[:, 1:] &= sel[:, 1:] != sel[:, :-1]
+    pts = np.stack([np.where(valid, take(x), 0.0), np.where(valid, take(y), 0.0)], -1)
     return pts.astype(np.float32), valid
 
 

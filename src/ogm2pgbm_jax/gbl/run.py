@@ -203,12 +203,18 @@ def _prepare(pgbm: Any, sequence: Any, cfg: GBLConfig, grid: Any, convert_lidar:
         check_map_frame(pgbm, grid, f"sequence {seq.name!r} map")
     ranges = seq.ranges
     rmax = seq.lidar.range_max if cut is None else min(cut, seq.lidar.range_max)
-    pts, valid = scan_points(ranges, seq.lidar.angles, seq.lidar.range_min, rmax, cfg.points)
+    sched = node_schedule(seq.odom, cfg)
+    # The points of the node scans only (the tracker reads no other; the rest stay invalid).
+    node_pts, node_valid = scan_points(ranges[sched], seq.lidar.angles, seq.lidar.range_min,
+                                       rmax, cfg.points, cfg.surface_sampling)
     # Sensor frame -> base frame: the tracker estimates T_map_base.
     tbl = np.asarray(seq.T_base_laser, np.float64)
     if np.any(tbl != 0):
-        pts = np.asarray(se2.transform_points(tbl, pts.astype(np.float64)), np.float32)
-    sched = node_schedule(seq.odom, cfg)
+        node_pts = np.asarray(se2.transform_points(tbl, node_pts.astype(np.float64)),
+                              np.float32)
+    pts = np.zeros((len(ranges),) + node_pts.shape[1:], np.float32)
+    valid = np.zeros((len(ranges), node_pts.shape[1]), bool)
+    pts[sched], valid[sched] = node_pts, node_valid
     return seq, pts, valid, sched
 
 

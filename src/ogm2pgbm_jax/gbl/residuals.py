@@ -82,7 +82,7 @@ def scan_points(ranges: np.ndarray, angles: np.ndarray, range_min: float, range_
     ok = np.isfinite(r) & (r >= range_min) & (r < range_max)
     r = np.where(ok, r, 0.0)
     x, y = r * np.cos(angles), r * np.sin(angles)
-    t, beams = np.indices(ok.shape)
+    t, beams = np.arange(len(r))[:, None], np.arange(b)[None]
     # Each beam's position along the scan: its valid predecessors' count and the surface
     # length up to it (invalid beams repeat the last valid one's position).
     last = np.maximum.accumulate(np.where(ok, beams, -1), axis=1)
@@ -97,12 +97,11 @@ def scan_points(ranges: np.ndarray, angles: np.ndarray, range_min: float, range_
     pos = np.where(last >= 0, pos, -1.0)          # before the first valid beam: never chosen
     # The first beam at or past each of P evenly spaced positions, per scan (one sorted
     # search over all scans: scan i's positions, within [-1, 1], are shifted by 3 i).
-    target = np.linspace(0.0, 1.0 - 1e-9, num_points)[None] + 3.0 * np.arange(len(r))[:, None]
+    target = np.linspace(0.0, 1.0 - 1e-9, num_points)[None] + 3.0 * t
     flat = np.searchsorted((pos + 3.0 * t).ravel(), target.ravel()).reshape(target.shape)
-    flat = np.minimum(flat, np.arange(1, len(r) + 1)[:, None] * beams.shape[1] - 1)
-    sel = flat - np.arange(len(r))[:, None] * beams.shape[1]
+    sel = np.minimum(flat - t * b, b - 1)          # past a scan's end: its last beam
     take = lambda a: np.take_along_axis(a, sel, 1)
-    valid = take(ok) & (n > 0)
+    valid = take(ok)
     # A beam chosen twice (fewer valid beams than points) counts once.
     valid[:, 1:] &= sel[:, 1:] != sel[:, :-1]
     pts = np.stack([np.where(valid, take(x), 0.0), np.where(valid, take(y), 0.0)], -1)
